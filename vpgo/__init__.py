@@ -1,0 +1,1 @@
+"""The VP-GO action-conditioned stochastic video prediction model."""
