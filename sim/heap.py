@@ -32,7 +32,8 @@ class HeapConfig:
     friction: float = 1.5
     contact_timeconst: float = 0.004  # s; at least twice the physics timestep
     drop_clearance: float = 0.03  # gap between the box floor and the lowest object (m)
-    layer_height: float = 0.075  # vertical spacing of drop layers (m)
+    layer_height: float = 0.075  # vertical spacing of drop layers when the grid is full (m)
+    grid: tuple[int, int] = (3, 4)  # drop cells along the box's x and y
 
 
 @dataclass(frozen=True)
@@ -55,13 +56,18 @@ def _colour(rng: np.random.Generator) -> tuple[float, float, float, float]:
 
 def sample_heap(rng: np.random.Generator, cfg: HeapConfig, box_center: np.ndarray,
                 box_inner: np.ndarray, floor_z: float) -> list[ObjectSpec]:
-    """Objects and their drop positions: a jittered 2x3 grid per layer, so none overlap."""
+    """Objects and their drop positions on a jittered grid, so that none overlap.
+
+    The grid has one cell per object in a single layer (3 x 4 cells by default):
+    soft bodies dropped onto each other interlock and multiply contacts, so the
+    heap is a dense clutter of touching objects rather than a tall pile.
+    """
     n_soft = int(rng.integers(cfg.soft_count[0], cfg.soft_count[1] + 1))
     n_rigid = int(rng.integers(cfg.rigid_count[0], cfg.rigid_count[1] + 1))
     kinds = [True] * n_soft + [False] * n_rigid
     rng.shuffle(kinds)
 
-    cells_x, cells_y = 2, 3
+    cells_x, cells_y = cfg.grid
     cell = box_inner / np.array([cells_x, cells_y])
     slots = [(layer, ix, iy) for layer in range(len(kinds)) for ix in range(cells_x)
              for iy in range(cells_y)][: len(kinds)]

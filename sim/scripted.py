@@ -46,8 +46,8 @@ def width_across(points: np.ndarray, yaw: float) -> float:
 
 
 def top_down_grasp(env: PandaHeapEnv, point: np.ndarray, yaw: float = 0.0, opening: float | None = None,
-                   approach_height: float = 0.10, lift_height: float = 0.15, close_steps: int = 4,
-                   hold_steps: int = 10) -> list[np.ndarray]:
+                   approach_height: float = 0.10, lift_height: float = 0.15, settle_steps: int = 2,
+                   close_steps: int = 4, hold_steps: int = 10) -> list[np.ndarray]:
     """Actions that grasp at ``point`` (world, m) from above, lift it and hold it still.
 
     The fingers open to ``opening`` (m; fully when None) before descending, so that
@@ -65,5 +65,6 @@ def top_down_grasp(env: PandaHeapEnv, point: np.ndarray, yaw: float = 0.0, openi
     lifted[2] = min(grasp[2] + lift_height, high[2])
     steps = lambda a, b, g: actions_to(a, b, cfg.max_translation, cfg.max_rotation, g)  # noqa: E731
     still = lambda n, g: [np.array([0.0, 0.0, 0.0, 0.0, g])] * n  # noqa: E731
-    return (steps(env.target, above, release) + steps(above, grasp, release) + still(close_steps, 1.0)
+    return (steps(env.target, above, release) + steps(above, grasp, release) + still(settle_steps, release)
+            + still(close_steps, 1.0)
             + steps(grasp, lifted, 1.0) + still(hold_steps, 1.0))
