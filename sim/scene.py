@@ -28,8 +28,8 @@ class SceneConfig:
     box_wall_height: float = 0.08  # above the box floor
     box_wall_thickness: float = 0.01
     box_floor_thickness: float = 0.01
-    camera_pos: tuple[float, float, float] = (1.12, 0.0, 0.62)
-    camera_target: tuple[float, float, float] = (0.50, 0.0, 0.12)
+    camera_pos: tuple[float, float, float] = (0.98, 0.0, 0.56)
+    camera_target: tuple[float, float, float] = (0.50, 0.0, 0.13)
     camera_fovy: float = 42.0  # deg, like a RealSense D435 colour stream
     max_render_size: tuple[int, int] = (480, 640)  # largest image (height, width) asked for
     timestep: float = 0.002
