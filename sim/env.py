@@ -252,7 +252,10 @@ class PandaHeapEnv(dm_env.Environment):
 
     @staticmethod
     def _validate(action) -> np.ndarray:
-        array = np.asarray(action, dtype=np.float64)
+        try:
+            array = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"action must be 5 numbers {ACTION_NAMES}, got {action!r}") from error
         if array.shape != (5,):
             raise ValueError(f"action must have shape (5,) = {ACTION_NAMES}, got {array.shape}")
         if not np.all(np.isfinite(array)):
