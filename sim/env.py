@@ -14,6 +14,8 @@ never part of the observation. There is no task reward (it is always 0).
 
 from __future__ import annotations
 
+import time
+from collections import defaultdict
 from dataclasses import dataclass, field
 
 import dm_env
@@ -93,6 +95,7 @@ class PandaHeapEnv(dm_env.Environment):
         self.objects: list[ObjectSpec] = []
         self._steps = 0
         self._needs_reset = True
+        self.timings: defaultdict[str, float] = defaultdict(float)  # seconds spent per phase
 
     def _solve_start_q(self) -> np.ndarray:
         q = load_params().home_q.copy()
@@ -141,16 +144,19 @@ class PandaHeapEnv(dm_env.Environment):
                         [cfg.max_translation] * 3 + [cfg.max_rotation])
         self._target = np.clip(self._target + delta, self.workspace_low, self.workspace_high)
         self._gripper = float(np.clip(action[4], -1.0, 1.0))
+        start = time.perf_counter()
         q_goal = self._ik.solve(self._q_command, self._target[:3], self._target[3])
+        ik_done = time.perf_counter()
 
         # Ramp the joint targets over the period so the arm moves smoothly.
         chunks = 5
-        finger = self.finger_travel * (1.0 - self._gripper) / 2
-        self.data.ctrl[self._finger_act] = finger
+        self.data.ctrl[self._finger_act] = self.finger_travel * (1.0 - self._gripper) / 2
         for k in range(1, chunks + 1):
             self.data.ctrl[self._arm_act] = self._q_command + (q_goal - self._q_command) * k / chunks
             mujoco.mj_step(self.model, self.data, nstep=cfg.substeps // chunks)
         self._q_command = q_goal
+        self.timings["ik"] += ik_done - start
+        self.timings["physics"] += time.perf_counter() - ik_done
         try:
             self._check_physics()
         except PhysicsError:
@@ -201,17 +207,24 @@ class PandaHeapEnv(dm_env.Environment):
     def render(self, height: int | None = None, width: int | None = None,
                depth: bool = False) -> np.ndarray:
         """Front-camera RGB (uint8) or metric depth (float32) at any size up to the scene's maximum."""
+        start = time.perf_counter()
         size = (height or self.config.image_size[0], width or self.config.image_size[1])
         renderer = self._renderers.get(size)
         if renderer is None:
-            renderer = self._renderers[size] = mujoco.Renderer(self.model, *size)
+            try:
+                renderer = self._renderers[size] = mujoco.Renderer(self.model, *size)
+            except mujoco.FatalError as error:
+                raise RuntimeError(f"off-screen rendering failed ({error}); set MUJOCO_GL=egl before "
+                                   "MuJoCo is first imported") from error
         renderer.update_scene(self.data, self._camera)
         if depth:
             renderer.enable_depth_rendering()
             image = renderer.render().astype(np.float32)
             renderer.disable_depth_rendering()
-            return image
-        return renderer.render()
+        else:
+            image = renderer.render()
+        self.timings["render"] += time.perf_counter() - start
+        return image
 
     def camera_intrinsics(self, height: int | None = None, width: int | None = None) -> CameraIntrinsics:
         h, w = height or self.config.image_size[0], width or self.config.image_size[1]
