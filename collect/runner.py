@@ -1,0 +1,160 @@
+"""Parallel, sharded, resumable collection of episode files into one directory.
+
+Episode ``i`` of a run always gets the same seed (from the run's ``--seed`` and
+``i``), whichever worker or shard collects it, so shards of a cluster array job
+combine into exactly the dataset one machine would have written. Finished
+episodes are files named ``episode_{i:06d}.hdf5``; a restarted run skips them.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+from tqdm import tqdm
+
+from collect.episode_file import write_episode
+from collect.grasp_sampler import SamplerConfig
+from collect.policies import RandomPolicyConfig, grasp_episode, random_episode
+
+POLICIES = ("grasp", "random")
+MAX_ATTEMPTS = 3  # physics failures retried with a fresh seed before giving up on an episode
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    n: int
+    out: Path
+    seed: int = 0
+    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    image_size: tuple[int, int] = (48, 64)
+    policy: str = "grasp"
+    shard: tuple[int, int] = (0, 1)  # (k, n): this run collects episodes i with i % n == k
+    actions_per_episode: int = 1
+    image_encoding: str = "png"
+
+
+def episode_path(out: Path, index: int) -> Path:
+    return Path(out) / f"episode_{index:06d}.hdf5"
+
+
+def shard_indices(n: int, shard: tuple[int, int]) -> list[int]:
+    k, count = shard
+    return list(range(k, n, count))
+
+
+def episode_seed(base_seed: int, index: int, attempt: int = 0) -> int:
+    """Seed of episode ``index`` of a run: independent of workers and shards."""
+    return int(np.random.SeedSequence([base_seed, index, attempt]).generate_state(1)[0])
+
+
+_worker_env = None
+
+
+def _collect_one(args: tuple[CollectConfig, int]) -> dict:
+    """Collect and write one episode in a worker process; returns its small summary."""
+    global _worker_env
+    cfg, index = args
+    import sim  # noqa: F401  (headless GL before MuJoCo renders)
+    from sim.env import EnvConfig, PandaHeapEnv, PhysicsError
+
+    if _worker_env is None:
+        _worker_env = PandaHeapEnv(EnvConfig(image_size=cfg.image_size))
+    failures = []
+    for attempt in range(MAX_ATTEMPTS):
+        seed = episode_seed(cfg.seed, index, attempt)
+        start = time.perf_counter()
+        try:
+            if cfg.policy == "grasp":
+                episode = grasp_episode(_worker_env, seed, cfg.actions_per_episode, SamplerConfig())
+            else:
+                episode = random_episode(_worker_env, seed, RandomPolicyConfig())
+        except PhysicsError as error:
+            failures.append(str(error))
+            continue
+        write_episode(episode_path(cfg.out, index), episode, cfg.image_encoding)
+        return {"index": index, "seconds": time.perf_counter() - start, "failures": failures,
+                "success": [g.success for g in episode.grasps]}
+    return {"index": index, "seconds": 0.0, "failures": failures, "success": None}
+
+
+def collect(cfg: CollectConfig, progress: bool = True) -> dict:
+    """Collect the missing episodes of this shard, then summarise the shard's files."""
+    if cfg.policy not in POLICIES:
+        raise ValueError(f"--policy must be one of {POLICIES}, got {cfg.policy!r}")
+    k, count = cfg.shard
+    if not 0 <= k < count:
+        raise ValueError(f"--shard must be K/N with 0 <= K < N, got {k}/{count}")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".episode_*.tmp"):  # left by an interrupted run
+        stale.unlink()
+    indices = shard_indices(cfg.n, cfg.shard)
+    todo = [i for i in indices if not episode_path(out, i).exists()]
+
+    start = time.perf_counter()
+    results, successes, attempts = [], 0, 0
+    bar = tqdm(total=len(indices), initial=len(indices) - len(todo), disable=not progress, unit="ep",
+               desc=f"collect {cfg.policy}", smoothing=0.05)
+    jobs = [(cfg, i) for i in todo]
+    if cfg.workers <= 1:
+        stream = map(_collect_one, jobs)
+        pool = None
+    else:
+        pool = mp.get_context("spawn").Pool(cfg.workers)
+        stream = pool.imap_unordered(_collect_one, jobs)
+    try:
+        for result in stream:
+            results.append(result)
+            if result["success"] is not None:
+                successes += sum(result["success"])
+                attempts += len(result["success"])
+            bar.update(1)
+            if attempts:
+                bar.set_postfix(grasp_success=f"{successes / attempts:.0%}")
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.terminate()
+    elapsed = time.perf_counter() - start
+    summary = summarise(out, indices)
+    summary.update({
+        "config": {**asdict(cfg), "out": str(cfg.out)},
+        "collected_now": len([r for r in results if r["success"] is not None]),
+        "seconds": elapsed,
+        "episodes_per_second": len(results) / elapsed if results and elapsed > 0 else None,
+        "physics_failures": sum(len(r["failures"]) for r in results),
+        "episodes_abandoned": [r["index"] for r in results if r["success"] is None],
+    })
+    name = "summary.json" if count == 1 else f"summary_shard{k}of{count}.json"
+    (out / name).write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def summarise(out: Path, indices: list[int]) -> dict:
+    """Counts read back from the episode files themselves (so resumed runs count whole)."""
+    episodes = frames = grasps = successes = 0
+    per_element: Counter[str] = Counter()
+    for i in indices:
+        path = episode_path(out, i)
+        if not path.exists():
+            continue
+        with h5py.File(path, "r") as f:
+            names = [str(n) for n in f["policy"].attrs["element_names"]]
+            labels = f["policy/element_index"][:]
+            success = f["misc/grasps/success"][:]
+            frames += f["env/state"].shape[0]
+        episodes += 1
+        per_element.update(names[j] for j in labels)
+        grasps += len(success)
+        successes += int(success.sum())
+    return {"episodes": episodes, "frames": frames, "grasp_attempts": grasps, "grasp_successes": successes,
+            "grasp_success_rate": successes / grasps if grasps else None,
+            "frames_per_element": dict(per_element)}
