@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml | $(PY)
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m sim.demo --out outputs/demo
+	$(PY) -m collect.demo --out outputs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -157,7 +157,7 @@ def _add_hand(root: mjcf.RootElement, link7, p: PandaParams) -> None:
         finger.add("inertial", pos=[0, 0, 0.025], mass=hand_cfg["finger_mass"],
                    diaginertia=[2e-6, 2e-6, 1e-6])
         finger.add("joint", name=name, type="slide", axis=[0, side, 0],
-                   range=[0, p.finger_travel], armature=0.05, damping=2.0)
+                   range=[0, p.finger_travel], armature=0.05, damping=hand_cfg["finger_damping"])
         # The pad's inner face sits on the hand's mid-plane when the finger is at 0.
         finger.add("geom", type="box", pos=[0, side * 0.009, 0.02], size=[0.01, 0.009, 0.02],
                    rgba=ROBOT_WHITE, **ROBOT_COLLISION)
@@ -167,3 +167,6 @@ def _add_hand(root: mjcf.RootElement, link7, p: PandaParams) -> None:
         root.actuator.add("position", name=name, joint=name, kp=hand_cfg["finger_kp"],
                           ctrlrange=[0, p.finger_travel],
                           forcerange=[-hand_cfg["finger_force"], hand_cfg["finger_force"]])
+    # Like the real hand, the fingers are mechanically coupled and close symmetrically,
+    # so the first finger to touch an object does not push it across the gripper.
+    root.equality.add("joint", joint1=FINGER_JOINTS[0], joint2=FINGER_JOINTS[1], polycoef=[0, 1, 0, 0, 0])

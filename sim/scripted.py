@@ -1,14 +1,12 @@
-"""Scripted motions built from the environment's displacement actions.
+"""Motion primitives over the environment's displacement actions.
 
-These are plain waypoint followers used by the demo, the tests and benchmarks;
-the semantic-action hierarchy for data collection lives in ``collect``.
+Bounded steps between poses and grasp geometry from points; the semantic-action
+hierarchy built on them lives in ``collect.hierarchy``.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-from sim.env import PandaHeapEnv
 
 
 def actions_to(start: np.ndarray, goal: np.ndarray, max_translation: float, max_rotation: float,
@@ -43,28 +41,3 @@ def width_across(points: np.ndarray, yaw: float) -> float:
     direction = np.array([np.cos(yaw), np.sin(yaw)])
     projection = np.asarray(points)[:, :2] @ direction
     return float(projection.max() - projection.min())
-
-
-def top_down_grasp(env: PandaHeapEnv, point: np.ndarray, yaw: float = 0.0, opening: float | None = None,
-                   approach_height: float = 0.10, lift_height: float = 0.15, settle_steps: int = 2,
-                   close_steps: int = 4, hold_steps: int = 10) -> list[np.ndarray]:
-    """Actions that grasp at ``point`` (world, m) from above, lift it and hold it still.
-
-    The fingers open to ``opening`` (m; fully when None) before descending, so that
-    they fit between neighbours and walls. Planned from the environment's current
-    commanded pose; the TCP is kept inside the workspace.
-    """
-    cfg = env.config
-    max_opening = 2 * env.finger_travel
-    release = gripper_command(max_opening if opening is None else opening, max_opening)
-    low, high = env.workspace_low, env.workspace_high
-    grasp = np.clip(np.array([*point[:2], point[2], yaw]), low, high)
-    above = grasp.copy()
-    above[2] = min(grasp[2] + approach_height, high[2])
-    lifted = grasp.copy()
-    lifted[2] = min(grasp[2] + lift_height, high[2])
-    steps = lambda a, b, g: actions_to(a, b, cfg.max_translation, cfg.max_rotation, g)  # noqa: E731
-    still = lambda n, g: [np.array([0.0, 0.0, 0.0, 0.0, g])] * n  # noqa: E731
-    return (steps(env.target, above, release) + steps(above, grasp, release) + still(settle_steps, release)
-            + still(close_steps, 1.0)
-            + steps(grasp, lifted, 1.0) + still(hold_steps, 1.0))

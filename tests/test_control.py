@@ -1,7 +1,9 @@
 import numpy as np
 
+from collect.hierarchy import GRASP_AND_HOLD, SemanticAction
+from collect.policies import plan
 from sim import PandaHeapEnv
-from sim.scripted import actions_to, closing_yaw, top_down_grasp, width_across
+from sim.scripted import actions_to, closing_yaw, width_across
 
 FREE_SPACE_TARGETS = [
     (0.45, -0.10, 0.25, 0.0), (0.60, 0.12, 0.20, 0.6), (0.52, 0.0, 0.30, -0.8),
@@ -37,12 +39,14 @@ def test_scripted_grasp_lifts_the_highest_soft_object_in_8_of_10_seeds():
         env.reset(seed=seed)
         target = max((o for o in env.object_states() if o.soft), key=lambda o: o.position[2])
         yaw = closing_yaw(target.vertices)
-        actions = top_down_grasp(env, target.position, yaw=yaw,
-                                 opening=width_across(target.vertices, yaw) + 0.025, hold_steps=10)
-        lift = []
-        for action in actions:
-            env.step(action)
-            lift.append({o.name: o.position[2] for o in env.object_states()}[target.name])
-        held = np.array(lift[-10:]) - target.position[2]  # the last 10 steps are 1 s of holding
-        successes.append(held.min() >= 0.10)
+        grasp = SemanticAction(grasp_point=target.position, yaw=yaw, target_point=target.position,
+                               opening=width_across(target.vertices, yaw) + 0.025, approach_height=0.15,
+                               kind=GRASP_AND_HOLD)
+        held = []
+        for movement in plan(env, grasp):
+            env.step(movement.action)
+            if movement.element == "hold":  # 10 steps of 0.1 s
+                held.append({o.name: o.position[2] for o in env.object_states()}[target.name])
+        assert len(held) == 10
+        successes.append(min(held) - target.position[2] >= 0.10)
     assert sum(successes) >= 8, successes

@@ -1,0 +1,84 @@
+"""Command lines: ``collect-episodes`` and ``inspect-episodes`` (thin wrappers)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'48x64' -> (48, 64): height x width in pixels."""
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HxW such as 48x64, got {text!r}") from None
+    if h < 8 or w < 8 or h > 480 or w > 640:
+        raise argparse.ArgumentTypeError(f"image size {text} outside 8x8..480x640")
+    return h, w
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """'K/N' -> (K, N) with 0 <= K < N."""
+    try:
+        k, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected K/N such as 0/4, got {text!r}") from None
+    if not 0 <= k < n:
+        raise argparse.ArgumentTypeError(f"shard {text}: need 0 <= K < N")
+    return k, n
+
+
+def collect_main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="collect-episodes",
+                                     description="Collect PandaGrasp-style episodes in simulation.")
+    parser.add_argument("--n", type=int, required=True, help="episodes in the whole dataset (all shards)")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    parser.add_argument("--seed", type=int, default=0, help="dataset seed; episode i's seed derives from it")
+    parser.add_argument("--image-size", type=parse_size, default=(48, 64), help="HxW, default 48x64")
+    parser.add_argument("--policy", choices=("grasp", "random"), default="grasp")
+    parser.add_argument("--shard", type=parse_shard, default=(0, 1), help="K/N: collect episodes i %% N == K")
+    parser.add_argument("--actions-per-episode", type=int, default=1, help="semantic actions per episode")
+    parser.add_argument("--image-encoding", choices=("png", "jpeg"), default="png",
+                        help="png is lossless; jpeg is what RoboNet's loader reads")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.n < 1 or args.workers < 1 or args.actions_per_episode < 1:
+        parser.error("--n, --workers and --actions-per-episode must be at least 1")
+
+    from collect.runner import CollectConfig, collect
+
+    summary = collect(CollectConfig(n=args.n, out=args.out, seed=args.seed, workers=args.workers,
+                                    image_size=args.image_size, policy=args.policy, shard=args.shard,
+                                    actions_per_episode=args.actions_per_episode,
+                                    image_encoding=args.image_encoding), progress=not args.quiet)
+    rate = summary["grasp_success_rate"]
+    print(f"{summary['episodes']} episodes, {summary['frames']} frames in {args.out}"
+          + (f", grasp success {rate:.1%} ({summary['grasp_successes']}/{summary['grasp_attempts']})"
+             if rate is not None and args.policy == "grasp" else ""))
+    if summary["episodes_per_second"]:
+        print(f"collected {summary['collected_now']} now at {summary['episodes_per_second']:.2f} episodes/s; "
+              f"physics failures {summary['physics_failures']}, abandoned {len(summary['episodes_abandoned'])}")
+    print("frames per element: " + json.dumps(summary["frames_per_element"]))
+
+
+def inspect_main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="inspect-episodes",
+                                     description="Dataset statistics and pictures of episodes.")
+    parser.add_argument("data", type=Path, help="directory of episode files")
+    parser.add_argument("--out", type=Path, default=None, help="where pictures go (default: DATA/inspect)")
+    parser.add_argument("--episodes", type=int, default=4, help="episodes on the contact sheet")
+    args = parser.parse_args(argv)
+
+    from collect.inspect import inspect_dataset
+
+    try:
+        report = inspect_dataset(args.data, args.out or args.data / "inspect", args.episodes)
+    except (FileNotFoundError, ValueError) as error:
+        sys.exit(f"inspect-episodes: {error}")
+    print(report["text"])
+    print(f"contact sheet: {report['contact_sheet']}")
+    print(f"animation:     {report['gif']}")

@@ -1,0 +1,138 @@
+"""PyTorch dataset of fixed-length windows from our episode files and real RoboNet files.
+
+A window is ``context + horizon`` consecutive frames with the actions between
+them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
+``actions`` (L - 1, 5), ``states`` (L, 5), ``labels`` (L - 1,) int64 indices into
+``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's). Files are split
+into train / val / test (0.9 / 0.05 / 0.05) by a hash of their name, so the split
+never depends on which other files are present.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import h5py
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from collect.episode_file import EpisodeFileError, episode_length, open_episode, read_frames
+
+SPLITS = {"train": (0.0, 0.9), "val": (0.9, 0.95), "test": (0.95, 1.0), "all": (0.0, 1.0)}
+ACTION_DIM = STATE_DIM = 5
+
+
+def split_of(path: str | Path) -> str:
+    """'train', 'val' or 'test' from the file name alone."""
+    fraction = int(hashlib.sha1(Path(path).name.encode()).hexdigest()[:8], 16) / 2**32
+    return next(name for name, (lo, hi) in SPLITS.items() if name != "all" and lo <= fraction < hi)
+
+
+def find_episode_files(sources: list[str | Path]) -> list[Path]:
+    """Episode files in the given directories (recursively) or given directly, sorted."""
+    files: list[Path] = []
+    for source in map(Path, sources):
+        if source.is_dir():
+            files += [p for p in source.rglob("*") if p.suffix in (".hdf5", ".h5") and not p.name.startswith(".")]
+        elif source.is_file():
+            files.append(source)
+        else:
+            raise FileNotFoundError(f"--data {source}: no such file or directory")
+    return sorted(set(files))
+
+
+def to_five_actions(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """RoboNet's rule: 4-d actions get the gripper from the next state's last entry."""
+    if actions.shape[1] == ACTION_DIM:
+        return actions
+    if actions.shape[1] == ACTION_DIM - 1:
+        return np.concatenate([actions, states[1: len(actions) + 1, -1:]], axis=1)
+    fixed = np.zeros((len(actions), ACTION_DIM))
+    fixed[:, : min(ACTION_DIM, actions.shape[1])] = actions[:, :ACTION_DIM]
+    return fixed
+
+
+def to_five_states(states: np.ndarray) -> np.ndarray:
+    fixed = np.zeros((len(states), STATE_DIM))
+    fixed[:, : min(STATE_DIM, states.shape[1])] = states[:, :STATE_DIM]
+    return fixed
+
+
+@dataclass(frozen=True)
+class EpisodeInfo:
+    path: Path
+    length: int
+    labelled: bool
+
+
+class EpisodeDataset(Dataset):
+    """Windows of ``context + horizon`` frames from every usable file of ``split``.
+
+    Bad files raise :class:`EpisodeFileError` here, in the constructor, naming the
+    file; with ``skip_bad`` they are skipped with a warning instead.
+    """
+
+    def __init__(self, sources: list[str | Path], split: str = "train", context: int = 2, horizon: int = 10,
+                 image_size: tuple[int, int] = (48, 64), stride: int = 1, cache: bool = False,
+                 skip_bad: bool = False):
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {tuple(SPLITS)}, got {split!r}")
+        self.window = context + horizon
+        self.image_size, self.cache = image_size, cache
+        files = [p for p in find_episode_files(sources) if split == "all" or split_of(p) == split]
+        self.episodes: list[EpisodeInfo] = []
+        for path in files:
+            try:
+                with open_episode(path) as f:
+                    self.episodes.append(EpisodeInfo(path, episode_length(f, path), "policy/element_index" in f))
+            except EpisodeFileError as error:
+                if not skip_bad:
+                    raise
+                warnings.warn(f"skipping {error}", stacklevel=2)
+        self.windows = [(i, start) for i, ep in enumerate(self.episodes)
+                        for start in range(0, ep.length - self.window + 1, stride)]
+        self._pid, self._handles, self._memory = os.getpid(), {}, {}
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def _file(self, path: Path) -> h5py.File:
+        if os.getpid() != self._pid:  # a DataLoader worker: never share HDF5 handles across processes
+            self._pid, self._handles = os.getpid(), {}
+        if path not in self._handles:
+            self._handles[path] = open_episode(path)
+        return self._handles[path]
+
+    def _read(self, info: EpisodeInfo, start: int, stop: int) -> dict[str, np.ndarray]:
+        f = self._file(info.path)
+        frames = read_frames(f, info.path, start, stop)
+        if frames.shape[1:3] != self.image_size:
+            h, w = self.image_size
+            frames = np.stack([cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA) for im in frames])
+        states = np.asarray(f["env/state"][start:stop], dtype=np.float64)
+        actions = np.asarray(f["policy/actions"][start: stop - 1], dtype=np.float64)
+        labels = (f["policy/element_index"][start: stop - 1] if info.labelled
+                  else np.full(stop - start - 1, -1))
+        return {"images": frames, "actions": to_five_actions(actions, states), "states": to_five_states(states),
+                "labels": np.asarray(labels, dtype=np.int64)}
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        episode, start = self.windows[index]
+        info = self.episodes[episode]
+        if self.cache:
+            if episode not in self._memory:
+                self._memory[episode] = self._read(info, 0, info.length)
+            whole = self._memory[episode]
+            item = {key: value[start: start + self.window - (key in ("actions", "labels"))]
+                    for key, value in whole.items()}
+        else:
+            item = self._read(info, start, start + self.window)
+        images = torch.from_numpy(np.ascontiguousarray(item["images"])).permute(0, 3, 1, 2).float() / 255.0
+        return {"images": images, "actions": torch.from_numpy(item["actions"]).float(),
+                "states": torch.from_numpy(item["states"]).float(), "labels": torch.from_numpy(item["labels"])}
