@@ -1,0 +1,172 @@
+import hashlib
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from collect.episode import ELEMENT_VOCABULARY
+from collect.episode_file import read_episode
+from collect.grasp_sampler import SamplerConfig, heap_points, object_at, sample_grasp
+from collect.hierarchy import (GRASP_AND_MOVE, OPEN, Element, SemanticAction, SemanticActionType,
+                               decompose)
+from collect.policies import RandomPolicyConfig, random_episode
+from collect.runner import CollectConfig, collect, episode_seed, shard_indices
+from sim import EnvConfig, PandaHeapEnv, SceneConfig
+from sim.heap import HeapConfig
+from sim.scripted import gripper_command
+
+LOW = np.array([0.37, -0.17, 0.018, -np.pi / 2])
+HIGH = np.array([0.67, 0.17, 0.33, np.pi / 2])
+START = np.array([0.52, 0.0, 0.23, 0.0])
+
+
+def grasp_action(**changes) -> SemanticAction:
+    params = dict(grasp_point=np.array([0.45, 0.05, 0.03]), yaw=0.6, target_point=np.array([0.6, -0.1, 0.07]),
+                  opening=0.05)
+    return SemanticAction(**{**params, **changes})
+
+
+def test_grasp_and_move_decomposes_into_labelled_bounded_steps():
+    movements, end = decompose(grasp_action(), START, LOW, HIGH, 0.03, 0.2, 0.08)
+    names = [m.element for m in movements]
+    assert list(dict.fromkeys(names)) == ["approach", "grasp", "lift", "move", "drop"]
+    assert 28 <= len(movements) <= 34
+    for element in GRASP_AND_MOVE.element_names:
+        indices = [m.movement_index for m in movements if m.element == element]
+        assert indices == list(range(len(indices)))
+    actions = np.array([m.action for m in movements])
+    assert np.all(np.abs(actions[:, :3]) <= 0.03 + 1e-12) and np.all(np.abs(actions[:, 3]) <= 0.2 + 1e-12)
+    np.testing.assert_allclose(START + actions[:, :4].sum(axis=0), end)
+    np.testing.assert_allclose(end, [0.6, -0.1, 0.17, 0.6])  # above the target
+    by_element = {e: actions[[i for i, n in enumerate(names) if n == e], 4] for e in set(names)}
+    assert np.allclose(by_element["approach"], gripper_command(0.05, 0.08))
+    assert by_element["grasp"][-1] == 1.0 and np.all(by_element["move"] == 1.0)
+    assert np.all(by_element["drop"] == -1.0)
+    # The grasp waypoint is reached exactly at the end of the descent.
+    descent = sum(1 for m in movements if m.element in ("approach", "grasp") and m.action[4] < 1)
+    np.testing.assert_allclose((START + actions[:descent, :4].sum(axis=0))[:3], [0.45, 0.05, 0.03])
+
+
+def test_far_waypoints_take_more_movements_than_nominal():
+    far = grasp_action(grasp_point=np.array([0.38, 0.16, 0.03]))
+    movements, _ = decompose(far, np.array([0.66, -0.16, 0.3, -1.5]), LOW, HIGH, 0.03, 0.2, 0.08)
+    approach = [m for m in movements if m.element == "approach"]
+    assert len(approach) > 7
+    assert np.all(np.abs(np.array([m.action for m in approach])[:, :3]) <= 0.03 + 1e-12)
+
+
+def test_new_semantic_actions_are_new_tables():
+    push = SemanticActionType("push", (
+        Element("approach", "grasp", "above", OPEN, movements=4),
+        Element("descend", "grasp", "at", OPEN, movements=3),
+        Element("sweep", "target", "at", OPEN, movements=5, dwell=1),
+    ))
+    movements, end = decompose(grasp_action(kind=push), START, LOW, HIGH, 0.03, 0.2, 0.08)
+    assert [m.element for m in movements].count("sweep") == 6
+    np.testing.assert_allclose(end[:3], [0.6, -0.1, 0.07])
+
+
+def test_sampled_grasp_points_lie_on_the_heap():
+    env = PandaHeapEnv()
+    cfg = SamplerConfig()
+    rng = np.random.default_rng(0)
+    hits = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        scene = env.config.scene
+        for _ in range(10):
+            action = sample_grasp(env, rng, cfg)
+            surface = action.grasp_point + [0, 0, cfg.grasp_depth]
+            assert np.all(np.abs(surface[:2] - scene.box_center) < np.array(scene.box_inner) / 2)
+            assert surface[2] > scene.floor_z + cfg.floor_clearance
+            hits += object_at(env, surface) is not None
+            assert np.all(action.target_point[:2] >= env.workspace_low[:2])
+            assert 0 < action.opening <= 0.08
+    assert hits >= 28  # grasps in empty areas are rare
+
+
+def test_sampler_finds_nothing_in_an_empty_box():
+    empty = SceneConfig(heap=HeapConfig(soft_count=(0, 0), rigid_count=(0, 0)))
+    env = PandaHeapEnv(EnvConfig(scene=empty))
+    env.reset(seed=0)
+    assert len(heap_points(env, SamplerConfig())) == 0
+    assert sample_grasp(env, np.random.default_rng(0)) is None
+
+
+def test_random_policy_explores_with_the_autograsp_reflex():
+    env = PandaHeapEnv()
+    cfg = RandomPolicyConfig(steps=14, z_drift=-0.03)
+    episode = random_episode(env, seed=0, cfg=cfg)
+    assert episode.length == 15 and episode.policy == "random"
+    assert set(episode.element_index) == {ELEMENT_VOCABULARY.index("random")}
+    heights = episode.states[:-1, 2] + episode.actions[:, 2] - env.config.scene.floor_z
+    closed = episode.actions[:, 4] == 1.0
+    assert closed.any() and np.all(closed[heights < cfg.close_below])
+
+
+def file_digests(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("episode_*.hdf5"))}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("reference")
+    collect(CollectConfig(n=3, out=out, workers=2, seed=5), progress=False)
+    return out
+
+
+def test_parallel_collection_writes_valid_episodes(reference):
+    summary = json.loads((reference / "summary.json").read_text())
+    assert summary["episodes"] == 3 and summary["grasp_attempts"] == 3
+    assert set(summary["frames_per_element"]) == set(GRASP_AND_MOVE.element_names)
+    for i, path in enumerate(sorted(reference.glob("episode_*.hdf5"))):
+        episode = read_episode(path)
+        assert episode.seed == episode_seed(5, i)
+        assert episode.rgb.shape[1:] == (48, 64, 3) and episode.rgb.dtype == np.uint8
+        assert episode.actions.shape == (episode.length - 1, 5)
+        assert episode.depth.shape == episode.rgb.shape[:3]
+        assert episode.object_positions.shape == (episode.length, len(episode.object_names), 3)
+        assert len(episode.grasps) == 1
+
+
+def test_shards_are_disjoint_and_combine_into_the_unsharded_run(reference, tmp_path):
+    assert sorted(shard_indices(3, (0, 2)) + shard_indices(3, (1, 2))) == [0, 1, 2]
+    for k in range(2):
+        collect(CollectConfig(n=3, out=tmp_path, workers=1, seed=5, shard=(k, 2)), progress=False)
+    assert file_digests(tmp_path) == file_digests(reference)
+    assert (tmp_path / "summary_shard1of2.json").exists()
+
+
+def test_killed_collection_resumes_to_identical_files(reference, tmp_path):
+    code = ("from collect.cli import collect_main; "
+            f"collect_main(['--n', '3', '--out', {str(tmp_path)!r}, '--workers', '1', '--seed', '5', '--quiet'])")
+    process = subprocess.Popen([sys.executable, "-c", code])
+    deadline = time.time() + 120
+    while not (tmp_path / "episode_000000.hdf5").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    process.kill()
+    process.wait()
+    partial = file_digests(tmp_path)
+    assert 1 <= len(partial) < 3
+    for name, digest in partial.items():  # whatever is visible under an episode's name is complete
+        assert digest == file_digests(reference)[name]
+    collect(CollectConfig(n=3, out=tmp_path, workers=1, seed=5), progress=False)
+    assert file_digests(tmp_path) == file_digests(reference)
+    assert not list(tmp_path.glob(".episode_*"))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--n", "2", "--out", "x", "--shard", "2/2"], "shard"),
+    (["--n", "2", "--out", "x", "--image-size", "48"], "HxW"),
+    (["--n", "0", "--out", "x"], "--n"),
+])
+def test_collect_cli_rejects_bad_flags(argv, message, capsys):
+    from collect.cli import collect_main
+
+    with pytest.raises(SystemExit):
+        collect_main(argv)
+    assert message in capsys.readouterr().err
