@@ -85,6 +85,17 @@ def _collect_one(args: tuple[CollectConfig, int]) -> dict:
     return {"index": index, "seconds": 0.0, "failures": failures, "success": None}
 
 
+def remove_partial_files(out: Path, indices: list[int]) -> None:
+    """Delete partial files of these episodes, left by an interrupted run.
+
+    Other shards may be writing into the same directory right now: theirs stay.
+    """
+    mine = {episode_path(out, i).name for i in indices}
+    for partial in Path(out).glob(".episode_*.tmp"):
+        if partial.name[1:].split(".hdf5")[0] + ".hdf5" in mine:
+            partial.unlink()
+
+
 def collect(cfg: CollectConfig, progress: bool = True) -> dict:
     """Collect the missing episodes of this shard, then summarise the shard's files."""
     if cfg.policy not in POLICIES:
@@ -94,9 +105,8 @@ def collect(cfg: CollectConfig, progress: bool = True) -> dict:
         raise ValueError(f"--shard must be K/N with 0 <= K < N, got {k}/{count}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob(".episode_*.tmp"):  # left by an interrupted run
-        stale.unlink()
     indices = shard_indices(cfg.n, cfg.shard)
+    remove_partial_files(out, indices)
     todo = [i for i in indices if not episode_path(out, i).exists()]
 
     start = time.perf_counter()

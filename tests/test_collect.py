@@ -14,7 +14,7 @@ from collect.grasp_sampler import SamplerConfig, heap_points, object_at, sample_
 from collect.hierarchy import (GRASP_AND_MOVE, OPEN, Element, SemanticAction, SemanticActionType,
                                decompose)
 from collect.policies import RandomPolicyConfig, random_episode
-from collect.runner import CollectConfig, collect, episode_seed, shard_indices
+from collect.runner import CollectConfig, collect, episode_seed, remove_partial_files, shard_indices
 from sim import EnvConfig, PandaHeapEnv, SceneConfig
 from sim.heap import HeapConfig
 from sim.scripted import gripper_command
@@ -170,3 +170,12 @@ def test_collect_cli_rejects_bad_flags(argv, message, capsys):
     with pytest.raises(SystemExit):
         collect_main(argv)
     assert message in capsys.readouterr().err
+
+
+def test_a_shard_leaves_other_shards_partial_files_alone(tmp_path):
+    other = tmp_path / ".episode_000001.hdf5.abc.tmp"
+    mine = tmp_path / ".episode_000002.hdf5.def.tmp"
+    other.write_bytes(b"being written by shard 1/2")
+    mine.write_bytes(b"left by a killed run of shard 0/2")
+    remove_partial_files(tmp_path, shard_indices(4, (0, 2)))
+    assert other.exists() and not mine.exists()
