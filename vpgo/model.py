@@ -1,0 +1,264 @@
+"""VP-GO: action-conditioned stochastic video prediction (SVG-LP with ConvLSTMs and a VGG encoder).
+
+Frames (3, 48, 64) in [0, 1] are encoded by VGG-style conv3x3 blocks to a 3x4 feature
+map. At each step t the predictor ConvLSTM sees the encoding of x_{t-1}, the action
+a_{t-1} (one dense layer reshaped to 3x4), the latent z_t and optionally the robot
+state and the semantic element label, and the decoder (mirroring the encoder, with
+skip connections from the last context frame) outputs x_t through a sigmoid.
+
+z_t is spatial: (z_channels, 3, 4). The posterior q(z_t | x_{0:t}) is a ConvLSTM over
+the encodings of x_t and a_{t-1}; the learned prior p(z_t | x_{0:t-1}) a ConvLSTM
+over x_{t-1} and a_{t-1}; each ends in a dense head giving mu and log-variance.
+Training samples z from the posterior; generation from the prior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+# Convolutions per VGG block (channels 64, 128, 256, 512 at width 1) up to the named layer.
+ENCODERS = {
+    "vgg19_conv4_4": (2, 2, 4, 4),
+    "vgg16_conv4_3": (2, 2, 3, 3),
+    "vgg16_conv3_3": (2, 2, 3),
+}
+VGG_CHANNELS = (64, 128, 256, 512)
+
+
+@dataclass(frozen=True)
+class VPGOConfig:
+    encoder: str = "vgg19_conv4_4"
+    width: float = 1.0  # multiplier on the VGG channels
+    rnn_channels: int = 512  # predictor ConvLSTM hidden channels
+    latent_rnn_channels: int = 512  # prior and posterior ConvLSTM hidden channels
+    z_channels: int = 8  # latent z is (z_channels, 3, 4)
+    action_dim: int = 5
+    action_channels: int = 2  # the paper's 3x4x2 action encoding
+    use_state: bool = False  # ablation A3
+    state_dim: int = 5
+    use_labels: bool = False  # the paper's future work: action-element labels as input
+    n_labels: int = 8
+    label_channels: int = 2
+    image_size: tuple[int, int] = (48, 64)
+    groups: int = 8  # GroupNorm groups (no BatchNorm: nothing changes between train and eval)
+
+    @property
+    def latent_size(self) -> tuple[int, int]:
+        return self.image_size[0] // 16, self.image_size[1] // 16
+
+
+CONFIGS = {
+    "paper": VPGOConfig(z_channels=64),  # 122M parameters (the paper: 129M)
+    "small": VPGOConfig(width=0.125, rnn_channels=96, latent_rnn_channels=48, z_channels=4),
+    "tiny": VPGOConfig(width=1 / 32, rnn_channels=16, latent_rnn_channels=8, z_channels=2, groups=2),
+}
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def _conv(cin: int, cout: int, groups: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=1), nn.GroupNorm(min(groups, cout), cout),
+                         nn.LeakyReLU(0.2, inplace=True))
+
+
+class Encoder(nn.Module):
+    """VGG blocks, each followed by 2x2 max-pooling, down to 1/16 of the image size."""
+
+    def __init__(self, cfg: VPGOConfig):
+        super().__init__()
+        blocks, cin = [], 3
+        self.channels = []
+        for convs, base in zip(ENCODERS[cfg.encoder], VGG_CHANNELS):
+            cout = max(cfg.groups, round(base * cfg.width))
+            blocks.append(nn.Sequential(*[_conv(cin if i == 0 else cout, cout, cfg.groups) for i in range(convs)]))
+            self.channels.append(cout)
+            cin = cout
+        self.blocks = nn.ModuleList(blocks)
+        self.pools = 4 - len(blocks) + 1  # pools after the last block, so the output is 1/16
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        skips = []
+        for block in self.blocks:
+            x = block(x)
+            skips.append(x)
+            x = F.max_pool2d(x, 2)
+        for _ in range(self.pools - 1):
+            x = F.max_pool2d(x, 2)
+        return x, skips
+
+
+class Decoder(nn.Module):
+    """The encoder mirrored: upsample, concatenate the skip features, conv blocks; sigmoid output."""
+
+    def __init__(self, cfg: VPGOConfig, encoder: Encoder, in_channels: int):
+        super().__init__()
+        self.extra_upsamples = encoder.pools - 1
+        blocks, cin = [], in_channels
+        for convs, cout in reversed(list(zip(ENCODERS[cfg.encoder], encoder.channels))):
+            blocks.append(nn.Sequential(*[_conv(cin + cout if i == 0 else cout, cout, cfg.groups)
+                                          for i in range(convs)]))
+            cin = cout
+        self.blocks = nn.ModuleList(blocks)
+        self.out = nn.Conv2d(cin, 3, 3, padding=1)
+
+    def forward(self, h: torch.Tensor, skips: list[torch.Tensor]) -> torch.Tensor:
+        for _ in range(self.extra_upsamples):
+            h = F.interpolate(h, scale_factor=2, mode="nearest")
+        for block, skip in zip(self.blocks, reversed(skips)):
+            h = F.interpolate(h, size=skip.shape[-2:], mode="nearest")
+            h = block(torch.cat([h, skip], dim=1))
+        return torch.sigmoid(self.out(h))
+
+
+class ConvLSTMCell(nn.Module):
+    def __init__(self, in_channels: int, hidden: int):
+        super().__init__()
+        self.hidden = hidden
+        self.gates = nn.Conv2d(in_channels + hidden, 4 * hidden, 3, padding=1)
+
+    def forward(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None):
+        if state is None:
+            zeros = x.new_zeros(x.shape[0], self.hidden, *x.shape[-2:])
+            state = (zeros, zeros)
+        h, c = state
+        i, f, o, g = self.gates(torch.cat([x, h], dim=1)).chunk(4, dim=1)
+        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        return h, (h, c)
+
+
+class GaussianLSTM(nn.Module):
+    """One ConvLSTM layer and a dense head: mu and log-variance of the spatial z."""
+
+    def __init__(self, in_channels: int, hidden: int, z_channels: int, size: tuple[int, int]):
+        super().__init__()
+        self.cell = ConvLSTMCell(in_channels, hidden)
+        self.z_shape = (z_channels, *size)
+        n = z_channels * size[0] * size[1]
+        self.head = nn.Linear(hidden * size[0] * size[1], 2 * n)
+
+    def forward(self, x, state):
+        h, state = self.cell(x, state)
+        mu, logvar = self.head(h.flatten(1)).chunk(2, dim=1)
+        return mu.view(-1, *self.z_shape), logvar.view(-1, *self.z_shape), state
+
+
+class VPGO(nn.Module):
+    def __init__(self, cfg: VPGOConfig):
+        super().__init__()
+        self.cfg = cfg
+        size = cfg.latent_size
+        self.encoder = Encoder(cfg)
+        g = self.encoder.channels[-1]
+        cells = size[0] * size[1]
+        self.action_encoder = nn.Linear(cfg.action_dim, cfg.action_channels * cells)
+        conditioning = cfg.action_channels
+        if cfg.use_state:
+            self.state_encoder = nn.Linear(cfg.state_dim, cfg.action_channels * cells)
+            conditioning += cfg.action_channels
+        if cfg.use_labels:
+            self.label_embedding = nn.Embedding(cfg.n_labels, cfg.label_channels * cells)
+            conditioning += cfg.label_channels
+        self.posterior = GaussianLSTM(g + cfg.action_channels, cfg.latent_rnn_channels, cfg.z_channels, size)
+        self.prior = GaussianLSTM(g + cfg.action_channels, cfg.latent_rnn_channels, cfg.z_channels, size)
+        self.predictor = nn.ModuleList([ConvLSTMCell(g + conditioning + cfg.z_channels, cfg.rnn_channels),
+                                        ConvLSTMCell(cfg.rnn_channels, cfg.rnn_channels)])
+        self.decoder = Decoder(cfg, self.encoder, cfg.rnn_channels)
+
+    def summary(self) -> str:
+        c = self.cfg
+        return (f"VP-GO {c.encoder} x{c.width:g}: {count_parameters(self) / 1e6:.2f}M parameters, "
+                f"rnn {c.rnn_channels}, prior/posterior {c.latent_rnn_channels}, z {c.z_channels}x"
+                f"{c.latent_size[0]}x{c.latent_size[1]}, state {'on' if c.use_state else 'off'}, "
+                f"labels {'on' if c.use_labels else 'off'}")
+
+    def _map(self, layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
+        return layer(x).view(x.shape[0], -1, *self.cfg.latent_size)
+
+    def _conditioning(self, action, state, label) -> list[torch.Tensor]:
+        parts = [self._map(self.action_encoder, action)]
+        if self.cfg.use_state:
+            parts.append(self._map(self.state_encoder, state))
+        if self.cfg.use_labels:
+            parts.append(self._map(self.label_embedding, label.clamp(min=0)))
+        return parts
+
+    def _predict_frame(self, h_prev, conditioning, z, states):
+        x = torch.cat([h_prev, *conditioning, z], dim=1)
+        new_states = []
+        for cell, state in zip(self.predictor, states):
+            x, state = cell(x, state)
+            new_states.append(state)
+        return x, new_states
+
+    def forward(self, images: torch.Tensor, actions: torch.Tensor, states: torch.Tensor | None = None,
+                labels: torch.Tensor | None = None, context: int = 2) -> dict[str, torch.Tensor]:
+        """Teacher-forced pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A).
+
+        Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1} from the
+        ground-truth x_0..x_{T-2}, and ``kl`` (B, T-1), KL(q || p) summed over z per step.
+        """
+        b, t = images.shape[:2]
+        encoded, skips_all = self.encoder(images.flatten(0, 1))
+        encoded = encoded.view(b, t, *encoded.shape[1:])
+        skips_all = [s.view(b, t, *s.shape[1:]) for s in skips_all]
+        post_state = prior_state = None
+        pred_states = [None, None]
+        frames, kls = [], []
+        for step in range(1, t):
+            if step <= context:  # skips from the last context frame, as in SVG
+                skips = [s[:, step - 1] for s in skips_all]
+            conditioning = self._conditioning(actions[:, step - 1], None if states is None else states[:, step - 1],
+                                              None if labels is None else labels[:, step - 1])
+            mu_q, logvar_q, post_state = self.posterior(torch.cat([encoded[:, step], conditioning[0]], 1), post_state)
+            mu_p, logvar_p, prior_state = self.prior(torch.cat([encoded[:, step - 1], conditioning[0]], 1),
+                                                     prior_state)
+            z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
+            h, pred_states = self._predict_frame(encoded[:, step - 1], conditioning, z, pred_states)
+            frames.append(self.decoder(h, skips))
+            kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
+            kls.append(kl.flatten(1).sum(1))
+        return {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
+
+    @torch.no_grad()
+    def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1,
+                states: torch.Tensor | None = None, labels: torch.Tensor | None = None) -> torch.Tensor:
+        """Sample futures from the learned prior, all B x samples rollouts in one batch.
+
+        context_frames (B, c, 3, H, W); actions (B, c - 1 + horizon, A): those between
+        the context frames, then the future ones; states (B, c, S) (only the context is
+        known; later states are not used); labels (B, c - 1 + horizon). Returns
+        (B, samples, horizon, 3, H, W).
+        """
+        b, c = context_frames.shape[:2]
+        horizon = actions.shape[1] - (c - 1)
+        repeat = lambda x: None if x is None else x.repeat_interleave(samples, dim=0)  # noqa: E731
+        frames, actions, states, labels = map(repeat, (context_frames, actions, states, labels))
+        encoded, skips = self.encoder(frames.flatten(0, 1))
+        encoded = encoded.view(b * samples, c, *encoded.shape[1:])
+        skips = [s.view(b * samples, c, *s.shape[1:])[:, -1] for s in skips]
+        prior_state, pred_states = None, [None, None]
+        h_prev, outputs = encoded[:, 0], []
+        for step in range(1, c + horizon):
+            state = None if states is None else states[:, min(step - 1, c - 1)]
+            label = None if labels is None else labels[:, step - 1]
+            conditioning = self._conditioning(actions[:, step - 1], state, label)
+            mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
+            z = mu_p + torch.randn_like(mu_p) * torch.exp(0.5 * logvar_p)
+            h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
+            if step < c:  # warm up on the known context frames
+                h_prev = encoded[:, step]
+                continue
+            frame = self.decoder(h, skips)
+            outputs.append(frame)
+            h_prev = self.encoder(frame)[0]
+        return torch.stack(outputs, 1).view(b, samples, horizon, *outputs[0].shape[1:])
+
+    def config_dict(self) -> dict:
+        return asdict(self.cfg)

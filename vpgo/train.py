@@ -1,0 +1,254 @@
+"""Training loop for VP-GO: single process, or DistributedDataParallel under ``torchrun``.
+
+Loss per batch: mean over batch, frames and pixels of |x_hat - x| (a fixed-variance
+Laplace likelihood), plus beta times KL(q || p) summed over z and divided by the
+number of pixels of a frame (H x W x 3), averaged over batch and frames. With that
+normalisation beta keeps its meaning across image and batch sizes, and beta = b
+(the Laplace scale) gives the per-pixel ELBO. beta = 1 is about SVG's 1e-4 (KL
+summed, MSE per pixel) at 48x64. The predictor is fed ground-truth frames at every
+step during training (SVG-LP's teacher forcing); generation feeds back its own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler
+from tqdm import tqdm
+
+from collect.dataset import EpisodeDataset
+from vpgo.checkpoint import check_same_config, load_checkpoint, save_checkpoint
+from vpgo.metrics import psnr
+from vpgo.model import CONFIGS, VPGO, VPGOConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    data: tuple[str, ...]
+    out: str
+    config: str = "small"
+    steps: int = 10_000
+    batch_size: int = 16  # per process
+    lr: float = 1e-3
+    warmup: int = 200
+    beta: float = 1.0
+    context: int = 2
+    horizon: int = 10
+    grad_clip: float = 10.0
+    init: str | None = None  # fine-tune: start from this checkpoint's weights
+    resume: bool = False
+    device: str = "auto"
+    precision: str = "fp32"  # fp32 | bf16 | fp16
+    compile: bool = False
+    workers: int = 0
+    seed: int = 0
+    log_every: int = 10
+    checkpoint_every: int = 500
+    val_every: int = 500
+    val_windows: int = 64
+    use_state: bool = False
+    use_labels: bool = False
+    encoder: str | None = None  # override the named config's encoder (ablation A2)
+    cache: bool = False
+    progress: bool = True
+
+    def model_config(self) -> VPGOConfig:
+        from collect.episode import ELEMENT_VOCABULARY
+
+        base = CONFIGS[self.config]
+        changes = {"use_state": self.use_state, "use_labels": self.use_labels, "n_labels": len(ELEMENT_VOCABULARY)}
+        if self.encoder:
+            changes["encoder"] = self.encoder
+        return VPGOConfig(**{**asdict(base), **changes})
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss became NaN or infinite; the last good checkpoint was kept."""
+
+
+def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig) -> dict[str, torch.Tensor]:
+    images = batch["images"]
+    out = model(images, batch["actions"], batch["states"], batch["labels"], context=cfg.context)
+    target = images[:, 1:]
+    reconstruction = (out["frames"].float() - target).abs().mean()
+    kl = out["kl"].float().mean() / target[0, 0].numel()
+    return {"loss": reconstruction + cfg.beta * kl, "l1": reconstruction, "kl": kl}
+
+
+@torch.no_grad()
+def validate(model: VPGO, loader: DataLoader, context: int, device: torch.device, limit: int) -> dict[str, float]:
+    """Mean PSNR over the predicted frames: one prior sample, copy-last-frame, and shuffled actions."""
+    model.eval()
+    sums, count = {"model": 0.0, "copy_last_frame": 0.0, "shuffled_actions": 0.0}, 0
+    for batch in loader:
+        images, actions = batch["images"].to(device), batch["actions"].to(device)
+        states = batch["states"].to(device)[:, :context]
+        labels = batch["labels"].to(device)
+        future = images[:, context:]
+        predicted = model.predict(images[:, :context], actions, 1, states, labels)[:, 0]
+        shuffled = model.predict(images[:, :context], actions.roll(1, dims=0), 1, states, labels)[:, 0]
+        last = images[:, context - 1: context].expand_as(future)
+        for name, frames in (("model", predicted), ("copy_last_frame", last), ("shuffled_actions", shuffled)):
+            sums[name] += psnr(frames, future).mean(dim=1).sum().item()
+        count += len(images)
+        if count >= limit:
+            break
+    model.train()
+    return {f"val_psnr_{k}": v / max(count, 1) for k, v in sums.items()}
+
+
+def _distributed() -> tuple[int, int, int]:
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
+
+
+def _device(name: str, local_rank: int) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError("--device cuda: no CUDA device is available to this torch")
+        return torch.device("cuda", local_rank)
+    return torch.device("cpu")
+
+
+def train(cfg: TrainConfig) -> dict:
+    """Train until ``cfg.steps``; returns the last logged metrics. Rank 0 writes everything."""
+    rank, world, local_rank = _distributed()
+    device = _device(cfg.device, local_rank)
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    main = rank == 0
+    out = Path(cfg.out)
+    model_cfg = cfg.model_config()
+    torch.manual_seed(cfg.seed + rank)
+
+    train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
+                               cache=cfg.cache)
+    val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size)
+    if len(train_set) < cfg.batch_size * world:
+        raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
+                         f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
+    sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
+    batches_per_epoch = len(sampler) // cfg.batch_size
+
+    model = VPGO(model_cfg).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / max(cfg.warmup, 1)))
+    scaler = torch.amp.GradScaler(device.type, enabled=cfg.precision == "fp16")
+    step, epoch, batch_in_epoch = 0, 0, 0
+    checkpoint_path = out / "checkpoint.pt"
+    if cfg.resume:
+        state = load_checkpoint(checkpoint_path, device)
+        check_same_config(checkpoint_path, state["model_config"], asdict(model_cfg))
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        scaler.load_state_dict(state["scaler"])
+        step, epoch, batch_in_epoch = state["step"], state["epoch"], state["batch_in_epoch"]
+        torch.set_rng_state(state["rng"][rank % len(state["rng"])])
+    elif cfg.init:
+        state = load_checkpoint(cfg.init, device)
+        check_same_config(cfg.init, state["model_config"], asdict(model_cfg))
+        model.load_state_dict(state["model"])
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+        print(model.summary())
+        print(f"{len(train_set)} training windows from {len(train_set.episodes)} episodes, "
+              f"{len(val_set)} validation windows; {world} process(es) on {device}")
+
+    net = DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None) \
+        if world > 1 else model
+    forward_net = torch.compile(net) if cfg.compile else net
+    autocast_dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg.precision)
+
+    stop = {"signal": None}
+
+    def request_stop(signum, _frame):
+        stop["signal"] = signal.Signals(signum).name
+
+    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def checkpoint(name: str = "checkpoint.pt") -> None:
+        rng = [torch.get_rng_state()]
+        if world > 1:
+            gathered = [None] * world
+            dist.all_gather_object(gathered, torch.get_rng_state())
+            rng = gathered
+        if main:
+            save_checkpoint(out / name, {
+                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(), "step": step, "epoch": epoch,
+                "batch_in_epoch": batch_in_epoch, "rng": rng, "model_config": asdict(model_cfg),
+                "train_config": asdict(cfg),
+                "data": {"sources": list(cfg.data), "train_episodes": len(train_set.episodes),
+                         "train_windows": len(train_set)}})
+
+    val_loader = DataLoader(val_set, batch_size=cfg.batch_size, shuffle=False, num_workers=cfg.workers)
+    log = open(out / "metrics.jsonl", "a") if main else None
+    bar = tqdm(total=cfg.steps, initial=step, disable=not (main and cfg.progress), unit="step", desc="train")
+    metrics: dict = {}
+    start_time, start_step = time.perf_counter(), step
+    try:
+        while step < cfg.steps and stop["signal"] is None:
+            sampler.set_epoch(epoch)
+            indices = list(sampler)[batch_in_epoch * cfg.batch_size: batches_per_epoch * cfg.batch_size]
+            loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=indices, num_workers=cfg.workers,
+                                drop_last=True)
+            for batch in loader:
+                batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+                with torch.autocast(device.type, dtype=autocast_dtype, enabled=autocast_dtype is not None):
+                    terms = loss_terms(forward_net, batch, cfg)
+                if not torch.isfinite(terms["loss"]):
+                    raise TrainingDiverged(
+                        f"loss became {terms['loss'].item()} at step {step + 1}; stopped without saving. "
+                        f"The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}; "
+                        "try a lower --lr or --precision fp32")
+                optimizer.zero_grad(set_to_none=True)
+                scaler.scale(terms["loss"]).backward()
+                scaler.unscale_(optimizer)
+                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+                scaler.step(optimizer)
+                scaler.update()
+                scheduler.step()
+                step += 1
+                batch_in_epoch += 1
+                bar.update(1)
+                if step % cfg.log_every == 0 or step == cfg.steps:
+                    elapsed = time.perf_counter() - start_time
+                    metrics = {"step": step, **{k: v.item() for k, v in terms.items()},
+                               "grad_norm": float(grad_norm), "lr": scheduler.get_last_lr()[0],
+                               "samples_per_s": (step - start_step) * cfg.batch_size * world / elapsed}
+                    bar.set_postfix(loss=f"{metrics['loss']:.4f}", l1=f"{metrics['l1']:.4f}")
+                if main and val_set.windows and (step % cfg.val_every == 0 or step == cfg.steps):
+                    metrics.update(validate(model, val_loader, cfg.context, device, cfg.val_windows))
+                if main and metrics.get("step") == step:
+                    log.write(json.dumps(metrics) + "\n")
+                    log.flush()
+                if step % cfg.checkpoint_every == 0:
+                    checkpoint()
+                if step >= cfg.steps or stop["signal"] is not None:
+                    break
+            else:
+                epoch, batch_in_epoch = epoch + 1, 0
+        checkpoint()
+        if step >= cfg.steps:
+            checkpoint("final.pt")
+        if main and stop["signal"]:
+            print(f"stopped by {stop['signal']} at step {step}; resume with --resume --out {out}")
+    finally:
+        bar.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if log:
+            log.close()
+    return metrics
+
