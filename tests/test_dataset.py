@@ -9,18 +9,7 @@ import torch
 
 from collect.dataset import EpisodeDataset, split_of
 from collect.episode import ELEMENT_VOCABULARY
-from collect.episode_file import EpisodeFileError, read_episode, write_episode
-from collect.policies import grasp_episode
-from sim import PandaHeapEnv
-
-
-@pytest.fixture(scope="module")
-def episode_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("episodes")
-    env = PandaHeapEnv()
-    for seed in range(2):
-        write_episode(out / f"episode_{seed:06d}.hdf5", grasp_episode(env, seed))
-    return out
+from collect.episode_file import EpisodeFileError, read_episode
 
 
 def robonet_file(path: Path, encoding: str, frames: np.ndarray, adim: int = 4, sdim: int = 5) -> np.ndarray:

@@ -1,0 +1,156 @@
+import json
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import h5py
+import pytest
+import torch
+
+from vpgo.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
+from vpgo.model import CONFIGS, ENCODERS, VPGO, VPGOConfig, count_parameters
+from vpgo.train import TrainConfig, TrainingDiverged, train
+
+
+def batch(b=2, t=4, cfg: VPGOConfig = CONFIGS["tiny"]):
+    g = torch.Generator().manual_seed(0)
+    return (torch.rand(b, t, 3, *cfg.image_size, generator=g), torch.randn(b, t - 1, 5, generator=g),
+            torch.randn(b, t, 5, generator=g), torch.zeros(b, t - 1, dtype=torch.long))
+
+
+@pytest.mark.parametrize("name", ["tiny", "small", "paper"])
+def test_shapes_for_every_config(name):
+    cfg = CONFIGS[name]
+    model = VPGO(cfg)
+    images, actions, states, labels = batch(1, 3, cfg)
+    out = model(images, actions, states, labels)
+    assert out["frames"].shape == (1, 2, 3, 48, 64) and out["kl"].shape == (1, 2)
+    assert 0 <= out["frames"].min() and out["frames"].max() <= 1
+
+
+@pytest.mark.parametrize("encoder", sorted(ENCODERS))
+@pytest.mark.parametrize("inputs", [{}, {"use_state": True}, {"use_labels": True}])
+def test_encoders_and_optional_inputs(encoder, inputs):
+    model = VPGO(replace(CONFIGS["tiny"], encoder=encoder, **inputs))
+    images, actions, states, labels = batch()
+    assert model(images, actions, states, labels)["frames"].shape == (2, 3, 3, 48, 64)
+    assert model.predict(images[:, :2], actions, samples=3, states=states[:, :2],
+                         labels=labels).shape == (2, 3, 2, 3, 48, 64)
+
+
+def test_parameter_counts():
+    paper = count_parameters(VPGO(CONFIGS["paper"]))
+    assert abs(paper - 129e6) / 129e6 < 0.10, paper
+    assert count_parameters(VPGO(CONFIGS["small"])) <= 5e6
+
+
+def test_posterior_sees_x_t_and_prior_does_not():
+    model = VPGO(CONFIGS["tiny"]).eval()
+    calls = {"prior": [], "posterior": []}
+    for name in calls:
+        getattr(model, name).register_forward_hook(lambda m, i, o, name=name: calls[name].append(o[0].clone()))
+    images, actions, states, labels = batch(1, 3)
+    model(images, actions)
+    changed = images.clone()
+    changed[:, 2] = 1 - changed[:, 2]  # only the last frame, x_2
+    model(changed, actions)
+    prior_before, prior_after = calls["prior"][1], calls["prior"][3]  # step t=2 of each pass
+    post_before, post_after = calls["posterior"][1], calls["posterior"][3]
+    assert torch.allclose(prior_before, prior_after)
+    assert not torch.allclose(post_before, post_after)
+
+
+def test_prior_samples_differ_and_are_reproducible():
+    model = VPGO(CONFIGS["tiny"]).eval()
+    images, actions, _, _ = batch()
+    torch.manual_seed(1)
+    first = model.predict(images[:, :2], actions, samples=4)
+    torch.manual_seed(1)
+    assert torch.equal(first, model.predict(images[:, :2], actions, samples=4))
+    assert not torch.allclose(first[:, 0], first[:, 1])
+
+
+def run_config(data: Path, out: Path, **changes) -> TrainConfig:
+    base = TrainConfig(data=(str(data),), out=str(out), config="tiny", steps=6, batch_size=4, lr=3e-3,
+                       warmup=1, log_every=1, checkpoint_every=1000, val_every=1000, progress=False)
+    return replace(base, **changes)
+
+
+def losses(out: Path) -> list[float]:
+    return [json.loads(line)["loss"] for line in (out / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_tiny_overfits_a_handful_of_sequences(episode_dir, tmp_path):
+    few = tmp_path / "few"
+    few.mkdir()
+    shutil.copy(next(episode_dir.glob("*.hdf5")), few / "episode_000000.hdf5")  # 20 windows
+    train(run_config(few, tmp_path / "run", steps=150))
+    history = losses(tmp_path / "run")
+    assert sum(history[-10:]) / 10 < 0.5 * sum(history[:5]) / 5, (history[:5], history[-10:])
+
+
+def test_resume_continues_exactly(episode_dir, tmp_path):
+    train(run_config(episode_dir, tmp_path / "straight"))
+    train(run_config(episode_dir, tmp_path / "resumed", steps=3))
+    train(run_config(episode_dir, tmp_path / "resumed", steps=6, resume=True))
+    straight, resumed = losses(tmp_path / "straight"), losses(tmp_path / "resumed")
+    assert len(resumed) == 6
+    # Same batches, weights, optimiser moments and z noise: equal up to float reassociation.
+    assert resumed[3:] == pytest.approx(straight[3:], rel=1e-4)
+    assert resumed[:3] == pytest.approx(straight[:3], rel=1e-4)
+    final = load_checkpoint(tmp_path / "resumed" / "final.pt")
+    assert final["step"] == 6 and final["data"]["train_episodes"] == 2
+
+
+def test_fine_tune_starts_from_the_checkpoint(episode_dir, tmp_path):
+    train(run_config(episode_dir, tmp_path / "pre", steps=2))
+    pretrained = model_from_checkpoint(tmp_path / "pre" / "final.pt")
+    train(run_config(episode_dir, tmp_path / "fine", steps=1, lr=0.0, init=str(tmp_path / "pre" / "final.pt")))
+    tuned = model_from_checkpoint(tmp_path / "fine" / "final.pt")
+    for a, b in zip(pretrained.state_dict().values(), tuned.state_dict().values()):
+        assert torch.equal(a, b)
+    with pytest.raises(CheckpointError, match="another model config"):
+        train(run_config(episode_dir, tmp_path / "other", steps=1, config="small",
+                         init=str(tmp_path / "pre" / "final.pt")))
+
+
+def test_nan_loss_stops_without_saving(episode_dir, tmp_path):
+    poisoned = tmp_path / "poisoned"
+    poisoned.mkdir()
+    for path in episode_dir.glob("*.hdf5"):
+        shutil.copy(path, poisoned / path.name)
+        with h5py.File(poisoned / path.name, "a") as f:
+            f["policy/actions"][...] = float("nan")
+    with pytest.raises(TrainingDiverged, match="loss became nan at step 1"):
+        train(run_config(poisoned, tmp_path / "run", checkpoint_every=1))
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def test_corrupt_and_foreign_checkpoints_are_refused(tmp_path):
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x00\x01 not a checkpoint" * 50)
+    with pytest.raises(CheckpointError, match="garbage.pt: not a readable checkpoint"):
+        load_checkpoint(garbage)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": {}}, foreign)
+    with pytest.raises(CheckpointError, match="not a VP-GO checkpoint"):
+        load_checkpoint(foreign)
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_two_process_gloo_ddp(episode_dir, tmp_path):
+    script = Path(sys.executable).with_name("train-vpgo")
+    assert script.exists(), "the package is not installed: pip install -e ."
+    out = tmp_path / "ddp"
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
+               str(script), "--data", str(episode_dir), "--out", str(out), "--config", "tiny", "--steps", "3",
+               "--batch-size", "2", "--device", "cpu"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.count("VP-GO") == 1  # rank 0 alone logs
+    assert load_checkpoint(out / "final.pt")["step"] == 3
