@@ -149,11 +149,11 @@ class PandaHeapEnv(dm_env.Environment):
         ik_done = time.perf_counter()
 
         # Ramp the joint targets over the period so the arm moves smoothly.
-        chunks = 5
+        chunks = np.diff(np.linspace(0, cfg.substeps, 6).round().astype(int))
         self.data.ctrl[self._finger_act] = self.finger_travel * (1.0 - self._gripper) / 2
-        for k in range(1, chunks + 1):
-            self.data.ctrl[self._arm_act] = self._q_command + (q_goal - self._q_command) * k / chunks
-            mujoco.mj_step(self.model, self.data, nstep=cfg.substeps // chunks)
+        for k, substeps in enumerate(chunks, start=1):
+            self.data.ctrl[self._arm_act] = self._q_command + (q_goal - self._q_command) * k / len(chunks)
+            mujoco.mj_step(self.model, self.data, nstep=int(substeps))
         self._q_command = q_goal
         self.timings["ik"] += ik_done - start
         self.timings["physics"] += time.perf_counter() - ik_done

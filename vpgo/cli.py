@@ -31,6 +31,7 @@ def train_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--use-labels", action="store_true", help="action-element labels as input")
     parser.add_argument("--checkpoint-every", type=int, default=500)
     parser.add_argument("--val-every", type=int, default=500)
+    parser.add_argument("--val-windows", type=int, default=64, help="validation windows per evaluation")
     parser.add_argument("--cache", action="store_true", help="keep decoded episodes in memory")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.batch_size < 1 or args.context < 1 or args.horizon < 1:
@@ -45,7 +46,8 @@ def train_main(argv: list[str] | None = None) -> None:
                       context=args.context, horizon=args.horizon, init=args.init, resume=args.resume,
                       device=args.device, precision=args.precision, compile=args.compile, workers=args.workers,
                       seed=args.seed, use_state=args.use_state, use_labels=args.use_labels,
-                      checkpoint_every=args.checkpoint_every, val_every=args.val_every, cache=args.cache)
+                      checkpoint_every=args.checkpoint_every, val_every=args.val_every,
+                      val_windows=args.val_windows, cache=args.cache)
     try:
         metrics = train(cfg)
     except (CheckpointError, EpisodeFileError, TrainingDiverged, FileNotFoundError, ValueError) as error:
