@@ -10,7 +10,6 @@ partial file is never visible under an episode's name.
 
 from __future__ import annotations
 
-import os
 import tempfile
 from pathlib import Path
 
@@ -19,6 +18,7 @@ import h5py
 import numpy as np
 
 from collect.episode import ELEMENT_VOCABULARY, Episode, GraspRecord
+from collect.files import atomic_write
 
 FILE_VERSION = "0.1.0"
 SOFTWARE_VERSION = "vpgo-foresight 0.1.0"
@@ -44,18 +44,9 @@ def write_episode(path: str | Path, episode: Episode, encoding: str = "png") -> 
     """Write ``episode`` atomically; ``encoding`` is png (lossless) or jpeg (RoboNet's)."""
     if encoding not in ENCODINGS:
         raise ValueError(f"--image-encoding must be one of {ENCODINGS}, got {encoding!r}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as f:
-            _write(f, episode, encoding)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    with atomic_write(path) as tmp, h5py.File(tmp, "w") as f:
+        _write(f, episode, encoding)
+    return Path(path)
 
 
 def _write(f: h5py.File, ep: Episode, encoding: str) -> None:

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 
+from collect.files import atomic_write
 from vpgo.model import VPGO, VPGOConfig
 
 SOFTWARE_VERSION = "vpgo-foresight 0.1.0"
@@ -19,17 +18,9 @@ class CheckpointError(ValueError):
 
 def save_checkpoint(path: str | Path, payload: dict) -> Path:
     """``torch.save`` to a temporary file in the same directory, then rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_write(path) as tmp:
         torch.save({**payload, "software_version": SOFTWARE_VERSION}, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return Path(path)
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
@@ -50,7 +41,8 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
     """The model a checkpoint describes, with its weights."""
     payload = load_checkpoint(path, map_location)
     config = payload["model_config"]
-    config = VPGOConfig(**{**config, "image_size": tuple(config["image_size"])})
+    config = VPGOConfig(**{**config, "image_size": tuple(config["image_size"]),
+                           "action_scale": tuple(config["action_scale"])})
     model = VPGO(config)
     model.load_state_dict(payload["model"])
     return model
@@ -58,8 +50,8 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
 
 def check_same_config(path: str | Path, saved: dict, expected: dict) -> None:
     """Refuse weights made for another architecture, naming the fields that differ."""
-    saved = {**saved, "image_size": tuple(saved["image_size"])}
-    expected = {**expected, "image_size": tuple(expected["image_size"])}
+    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
+    expected = {k: tuple(v) if isinstance(v, list) else v for k, v in expected.items()}
     differ = [f"{k}: checkpoint {saved.get(k)!r} vs run {expected.get(k)!r}"
               for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k)]
     if differ:

@@ -38,6 +38,10 @@ class VPGOConfig:
     z_channels: int = 8  # latent z is (z_channels, 3, 4)
     action_dim: int = 5
     action_channels: int = 2  # the paper's 3x4x2 action encoding
+    # Actions are divided by these before encoding: the environment's per-step bounds
+    # (m, m, m, rad, gripper), so that centimetre displacements are not lost next to
+    # the +-1 gripper command.
+    action_scale: tuple[float, ...] = (0.03, 0.03, 0.03, 0.2, 1.0)
     use_state: bool = False  # ablation A3
     state_dim: int = 5
     use_labels: bool = False  # the paper's future work: action-element labels as input
@@ -158,6 +162,7 @@ class VPGO(nn.Module):
         g = self.encoder.channels[-1]
         cells = size[0] * size[1]
         self.action_encoder = nn.Linear(cfg.action_dim, cfg.action_channels * cells)
+        self.register_buffer("action_scale", torch.tensor(cfg.action_scale, dtype=torch.float32), persistent=False)
         conditioning = cfg.action_channels
         if cfg.use_state:
             self.state_encoder = nn.Linear(cfg.state_dim, cfg.action_channels * cells)
@@ -182,7 +187,7 @@ class VPGO(nn.Module):
         return layer(x).view(x.shape[0], -1, *self.cfg.latent_size)
 
     def _conditioning(self, action, state, label) -> list[torch.Tensor]:
-        parts = [self._map(self.action_encoder, action)]
+        parts = [self._map(self.action_encoder, action / self.action_scale)]
         if self.cfg.use_state:
             parts.append(self._map(self.state_encoder, state))
         if self.cfg.use_labels:
