@@ -154,3 +154,30 @@ def test_two_process_gloo_ddp(episode_dir, tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.count("VP-GO") == 1  # rank 0 alone logs
     assert load_checkpoint(out / "final.pt")["step"] == 3
+
+
+def test_sigterm_saves_a_checkpoint_that_resumes(episode_dir, tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    script = Path(sys.executable).with_name("train-vpgo")
+    process = subprocess.Popen([str(script), "--data", str(episode_dir), "--out", str(out), "--config", "tiny",
+                                "--steps", "100000", "--batch-size", "2", "--checkpoint-every", "100000"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "metrics.jsonl").exists():
+        time.sleep(0.2)
+    time.sleep(2.0)
+    process.send_signal(signal.SIGTERM)
+    stdout, _ = process.communicate(timeout=120)
+    assert process.returncode == 0 and "stopped by SIGTERM" in stdout
+    step = load_checkpoint(out / "checkpoint.pt")["step"]
+    assert step > 0 and not (out / "final.pt").exists()
+    train(run_config(episode_dir, out, steps=step + 2, batch_size=2, resume=True))
+    assert load_checkpoint(out / "final.pt")["step"] == step + 2
+
+
+def test_bf16_autocast_trains_on_cpu(episode_dir, tmp_path):
+    metrics = train(run_config(episode_dir, tmp_path / "bf16", steps=2, precision="bf16"))
+    assert metrics["step"] == 2 and metrics["loss"] == metrics["loss"]  # finite, not NaN
