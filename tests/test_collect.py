@@ -179,3 +179,24 @@ def test_a_shard_leaves_other_shards_partial_files_alone(tmp_path):
     mine.write_bytes(b"left by a killed run of shard 0/2")
     remove_partial_files(tmp_path, shard_indices(4, (0, 2)))
     assert other.exists() and not mine.exists()
+
+
+def test_several_semantic_actions_in_one_episode():
+    from collect.policies import grasp_episode
+
+    episode = grasp_episode(PandaHeapEnv(), seed=3, actions_per_episode=2)
+    assert len(episode.grasps) == 2
+    assert set(episode.semantic_index) == {0, 1}
+    assert list(episode.semantic_index) == sorted(episode.semantic_index)
+
+
+def test_jpeg_episode_files_read_back(episode_dir, tmp_path):
+    from collect.dataset import EpisodeDataset
+    from collect.episode_file import write_episode
+
+    original = read_episode(next(episode_dir.glob("*.hdf5")))
+    path = write_episode(tmp_path / "episode_000000.hdf5", original, encoding="jpeg")
+    back = read_episode(path)
+    assert np.abs(back.rgb.astype(int) - original.rgb).mean() < 6  # lossy, same pictures
+    assert np.array_equal(back.actions, original.actions)
+    assert len(EpisodeDataset([tmp_path], split="all")) == original.length - 11
