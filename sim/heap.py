@@ -27,10 +27,10 @@ class HeapConfig:
     rigid_size: tuple[float, float] = (0.03, 0.05)
     soft_mass: tuple[float, float] = (0.02, 0.10)
     rigid_mass: tuple[float, float] = (0.03, 0.15)
-    soft_timeconst: tuple[float, float] = (0.005, 0.03)
+    soft_timeconst: tuple[float, float] = (0.008, 0.03)
     soft_points: int = 3  # flexcomp points per axis
     friction: float = 1.5
-    contact_timeconst: float = 0.004  # s; at least twice the physics timestep
+    contact_timeconst: float = 0.008  # s; at least twice the physics timestep
     drop_clearance: float = 0.03  # gap between the box floor and the lowest object (m)
     layer_height: float = 0.075  # vertical spacing of drop layers when the grid is full (m)
     grid: tuple[int, int] = (3, 4)  # drop cells along the box's x and y

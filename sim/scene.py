@@ -32,7 +32,7 @@ class SceneConfig:
     camera_target: tuple[float, float, float] = (0.50, 0.0, 0.13)
     camera_fovy: float = 42.0  # deg, like a RealSense D435 colour stream
     max_render_size: tuple[int, int] = (480, 640)  # largest image (height, width) asked for
-    timestep: float = 0.002
+    timestep: float = 0.004
     impratio: float = 10.0
     heap: HeapConfig = field(default_factory=HeapConfig)
 
