@@ -67,6 +67,8 @@ def measure(seeds: range, steps: int) -> dict[str, float]:
         "raw_physics_env_steps_per_s": raw_rate / substeps,
         "env_vs_raw_physics": env_rate / (raw_rate / substeps),
         "reset_s": totals["reset_time"] / len(seeds),
+        "substeps": substeps,
+        "timestep_ms": env.config.scene.timestep * 1000,
     }
     for phase, seconds in split.items():
         result[f"share_{phase}"] = seconds / totals["env_time"]
@@ -80,7 +82,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=30, help="env steps per seed (an episode)")
     args = parser.parse_args()
     r = measure(range(args.seeds), args.steps)
-    print(f"env steps/s            {r['env_steps_per_s']:8.2f}   (control period 0.1 s = 50 x 2 ms)")
+    print(f"env steps/s            {r['env_steps_per_s']:8.2f}   "
+          f"(one step = {r['substeps']} physics steps of {r['timestep_ms']:g} ms)")
     print(f"raw physics env-steps/s{r['raw_physics_env_steps_per_s']:8.2f}   "
           f"({r['raw_mj_steps_per_s']:.0f} mj_step/s, same scenes and states)")
     print(f"env / raw physics      {r['env_vs_raw_physics']:8.2f}")
