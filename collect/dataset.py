@@ -69,6 +69,7 @@ class EpisodeInfo:
     path: Path
     length: int
     labelled: bool
+    whole_video: bool  # mp4: decoding any frame decodes the whole video, so keep it decoded
 
 
 class EpisodeDataset(Dataset):
@@ -90,7 +91,8 @@ class EpisodeDataset(Dataset):
         for path in files:
             try:
                 with open_episode(path) as f:
-                    self.episodes.append(EpisodeInfo(path, episode_length(f, path), "policy/element_index" in f))
+                    self.episodes.append(EpisodeInfo(path, episode_length(f, path), "policy/element_index" in f,
+                                                     "frames" in f["env/cam0_video"]))
             except EpisodeFileError as error:
                 if not skip_bad:
                     raise
@@ -125,7 +127,7 @@ class EpisodeDataset(Dataset):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         episode, start = self.windows[index]
         info = self.episodes[episode]
-        if self.cache:
+        if self.cache or info.whole_video:
             if episode not in self._memory:
                 self._memory[episode] = self._read(info, 0, info.length)
             whole = self._memory[episode]
