@@ -19,3 +19,19 @@ def episode_dir(tmp_path_factory) -> Path:
     for seed in range(2):
         write_episode(out / f"episode_{seed:06d}.hdf5", grasp_episode(env, seed))
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory) -> Path:
+    """An untrained ``tiny`` VP-GO saved the way train-vpgo saves it (weights and config)."""
+    from dataclasses import asdict
+
+    import torch
+
+    from vpgo.checkpoint import save_checkpoint
+    from vpgo.model import CONFIGS, VPGO
+
+    torch.manual_seed(0)
+    model = VPGO(CONFIGS["tiny"])
+    path = tmp_path_factory.mktemp("tiny") / "tiny.pt"
+    return save_checkpoint(path, {"model": model.state_dict(), "model_config": asdict(model.cfg), "step": 0})

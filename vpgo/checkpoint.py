@@ -10,6 +10,8 @@ from collect.files import atomic_write
 from vpgo.model import VPGO, VPGOConfig
 
 SOFTWARE_VERSION = "vpgo-foresight 0.1.0"
+# The shipped default: `small`, trained by scripts/train_default_model.sh (docs/model-card.md).
+DEFAULT_CHECKPOINT = Path(__file__).parent / "weights" / "vpgo_small_grasp.pt"
 
 
 class CheckpointError(ValueError):
@@ -35,6 +37,16 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if not isinstance(payload, dict) or "model" not in payload or "model_config" not in payload:
         raise CheckpointError(f"{path}: not a VP-GO checkpoint (no model weights and config inside)")
     return payload
+
+
+def resolve_checkpoint(path: str | Path | None) -> Path:
+    """``path``, or the shipped default model when none is given."""
+    if path:
+        return Path(path)
+    if not DEFAULT_CHECKPOINT.is_file():
+        raise CheckpointError(f"no --checkpoint given and the shipped model {DEFAULT_CHECKPOINT} is missing; "
+                              "train one with train-vpgo and pass --checkpoint PATH")
+    return DEFAULT_CHECKPOINT
 
 
 def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> VPGO:

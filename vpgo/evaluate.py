@@ -1,0 +1,241 @@
+"""``evaluate-vpgo``: the papers' protocol (FACTS section 4) on held-out windows.
+
+For every test sequence (``context`` ground-truth frames, then ``horizon`` frames to
+predict from the recorded actions) the model draws N futures from its learned prior.
+Per metric, "best" is the sample with the best time-averaged score of that sequence
+(chosen per metric, as SVG and VP-GO do) and "average" the mean over the N samples
+(what one-sample planning sees); both are reported as mean +- standard error over
+sequences. FVD compares the I3D features of the real clips (context + future) with
+those of the generated clips (context + prediction): one distance per sample index
+over a batch of ``fvd_batch`` sequences, reported as mean +- standard error over the
+sample indices. Two baselines run in the same pass: the last context frame repeated,
+and the model given another sequence's actions.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from collect.dataset import EpisodeDataset
+from collect.episode import ELEMENT_VOCABULARY
+from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
+from vpgo.metrics import (LPIPS, MIN_FRAMES, RESIZE_METHOD, MetricUnavailable, frechet_distance, i3d_features,
+                          load_i3d, psnr, ssim)
+from vpgo.model import VPGO
+
+FRAME_METRICS = ("psnr", "ssim", "lpips")
+ALL_METRICS = (*FRAME_METRICS, "fvd")
+HIGHER_IS_BETTER = {"psnr": True, "ssim": True, "lpips": False, "fvd": False}
+# The paper's Table A4/5 stages, from the element that produced each predicted frame.
+PHASES = {"approaching": ("approach",), "grasping": ("grasp",), "moving": ("lift", "move", "drop", "hold")}
+VARIANTS = ("model", "shuffled_actions", "copy_last_frame")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    checkpoint: str
+    data: tuple[str, ...]
+    out: str
+    split: str = "test"
+    samples: int = 100
+    sequences: int = 256
+    batch_size: int = 4  # sequences per model call; each call runs batch_size x samples rollouts
+    device: str = "auto"
+    context: int = 2
+    horizon: int = 10
+    metrics: tuple[str, ...] = ALL_METRICS
+    seed: int = 0
+    lpips_backbone: str | None = None
+    lpips_net: str = "alex"
+    i3d_weights: str | None = None
+    fvd_batch: int = 256
+    fvd_samples: int | None = None  # generated clips per sequence for FVD; None: all samples
+    grid_sequences: int = 4
+    progress: bool = True
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: no CUDA device is available to this torch")
+    return torch.device(name)
+
+
+def select_sequences(n_windows: int, wanted: int, seed: int) -> np.ndarray:
+    """Sorted window indices: all of them, or ``wanted`` drawn without replacement."""
+    if n_windows <= wanted:
+        return np.arange(n_windows)
+    return np.sort(np.random.default_rng(seed).choice(n_windows, wanted, replace=False))
+
+
+def phase_of_labels(labels: np.ndarray) -> np.ndarray:
+    """Element indices -> phase names ('' for unlabelled or other elements)."""
+    names = {ELEMENT_VOCABULARY.index(e): phase for phase, elements in PHASES.items() for e in elements}
+    return np.vectorize(lambda i: names.get(int(i), ""), otypes=[object])(labels)
+
+
+def mean_se(values: np.ndarray) -> dict[str, float]:
+    values = np.asarray(values, dtype=np.float64)
+    se = values.std(ddof=1) / np.sqrt(len(values)) if len(values) > 1 else 0.0
+    return {"mean": float(values.mean()), "se": float(se), "n": int(len(values))}
+
+
+def summarise_frame_metric(scores: np.ndarray, higher_is_better: bool, phases: np.ndarray | None) -> dict:
+    """scores (S, N, H) per sequence, sample and predicted frame -> the paper's table entries.
+
+    The best sample is chosen once per sequence by its time-averaged score; the phase and
+    final-goal rows report that same sample's frames.
+    """
+    per_sample = scores.mean(axis=2)
+    best = per_sample.argmax(1) if higher_is_better else per_sample.argmin(1)
+    best_frames = scores[np.arange(len(scores)), best]  # (S, H)
+    result = {"best": mean_se(best_frames.mean(1)), "average": mean_se(per_sample.mean(1)),
+              "best_sample_index": best.tolist(),
+              "per_frame": {"best": best_frames.mean(0).tolist(), "average": scores.mean(axis=(0, 1)).tolist()},
+              "final_goal": {"best": mean_se(best_frames[:, -1]), "average": mean_se(scores[:, :, -1].mean(1))}}
+    if phases is not None:
+        result["phases"] = {}
+        for phase in PHASES:
+            mask = phases == phase  # (S, H)
+            rows = mask.any(1)
+            if not rows.any():
+                continue
+            weights = mask[rows] / mask[rows].sum(1, keepdims=True)
+            result["phases"][phase] = {
+                "best": mean_se((best_frames[rows] * weights).sum(1)),
+                "average": mean_se((scores[rows] * weights[:, None]).sum(2).mean(1))}
+    return result
+
+
+def fvd_over_samples(real: np.ndarray, generated: np.ndarray, batch: int) -> dict:
+    """real (S, 400), generated (S, K, 400): one FVD per sample index and batch of sequences."""
+    values = [frechet_distance(real[start: start + batch], generated[start: start + batch, k])
+              for start in range(0, len(real), batch) if len(real[start: start + batch]) >= 2
+              for k in range(generated.shape[1])]
+    return {**mean_se(np.array(values)), "values": values}
+
+
+class _Metrics:
+    """The frame metrics and FVD network that are available, and why the others are not."""
+
+    def __init__(self, cfg: EvalConfig, device: torch.device):
+        unknown = set(cfg.metrics) - set(ALL_METRICS)
+        if unknown:
+            raise ValueError(f"--metrics: unknown {sorted(unknown)}; choose from {','.join(ALL_METRICS)}")
+        self.names = [m for m in ALL_METRICS if m in cfg.metrics]
+        self.unavailable: dict[str, str] = {}
+        self.lpips = self.i3d = None
+        self.i3d_path: Path | None = None
+        if "lpips" in self.names:
+            try:
+                self.lpips = LPIPS(cfg.lpips_backbone, cfg.lpips_net).to(device)
+            except MetricUnavailable as error:
+                self.unavailable["lpips"] = str(error)
+        if "fvd" in self.names:
+            if cfg.context + cfg.horizon < MIN_FRAMES:
+                raise ValueError(f"--context {cfg.context} + --horizon {cfg.horizon} = {cfg.context + cfg.horizon} "
+                                 f"frames: FVD's I3D needs clips of at least {MIN_FRAMES}")
+            try:
+                self.i3d, self.i3d_path = load_i3d(cfg.i3d_weights)
+                self.i3d.to(device)
+            except MetricUnavailable as error:
+                self.unavailable["fvd"] = str(error)
+        self.frame = [m for m in FRAME_METRICS if m in self.names and m not in self.unavailable]
+
+    def per_frame(self, prediction: torch.Tensor, target: torch.Tensor) -> dict[str, np.ndarray]:
+        """prediction (B, N, H, 3, h, w), target (B, H, 3, h, w) -> {metric: (B, N, H)}."""
+        target = target[:, None].expand_as(prediction)
+        functions = {"psnr": psnr, "ssim": ssim, "lpips": self.lpips}
+        return {m: functions[m](prediction, target).cpu().numpy() for m in self.frame}
+
+
+def evaluate(cfg: EvalConfig) -> dict:
+    """Run the protocol; writes ``metrics.json``, ``report.md`` and pictures to ``cfg.out``."""
+    from vpgo.report import write_report
+
+    device = _device(cfg.device)
+    payload = load_checkpoint(cfg.checkpoint)
+    model: VPGO = model_from_checkpoint(cfg.checkpoint).to(device).eval()
+    image_size = model.cfg.image_size
+    dataset = EpisodeDataset(list(cfg.data), cfg.split, cfg.context, cfg.horizon, image_size)
+    if not len(dataset):
+        raise ValueError(f"--data {' '.join(cfg.data)} --split {cfg.split}: no windows of "
+                         f"{cfg.context + cfg.horizon} frames")
+    metrics = _Metrics(cfg, device)
+    chosen = select_sequences(len(dataset), cfg.sequences, cfg.seed)
+    items = [dataset[int(i)] for i in chosen]
+    labelled = all(dataset.episodes[dataset.windows[int(i)][0]].labelled for i in chosen)
+    fvd_k = min(cfg.samples, cfg.fvd_samples or cfg.samples)
+
+    scores = {v: {m: [] for m in metrics.frame} for v in VARIANTS}
+    features = {"real": [], **{v: [] for v in VARIANTS}}
+    grid, phases = [], []
+    started = time.perf_counter()
+    bar = tqdm(total=len(items), unit="seq", desc="evaluate", disable=not cfg.progress)
+    for start in range(0, len(items), cfg.batch_size):
+        batch = items[start: start + cfg.batch_size]
+        others = [items[(start + j + 1) % len(items)] for j in range(len(batch))]  # another sequence's actions
+        images = torch.stack([b["images"] for b in batch]).to(device)
+        context, future = images[:, : cfg.context], images[:, cfg.context:]
+        stack = lambda key, src: torch.stack([b[key] for b in src]).to(device)  # noqa: E731
+        states, labels = stack("states", batch)[:, : cfg.context], stack("labels", batch)
+        torch.manual_seed(cfg.seed * 1_000_003 + start)
+        generated = {
+            "model": model.predict(context, stack("actions", batch), cfg.samples, states, labels),
+            "shuffled_actions": model.predict(context, stack("actions", others), cfg.samples, states, labels),
+            "copy_last_frame": context[:, -1:, None].expand(-1, 1, cfg.horizon, -1, -1, -1)}
+        for variant, frames in generated.items():
+            for name, value in metrics.per_frame(frames, future).items():
+                scores[variant][name].append(value)
+        if metrics.i3d is not None:
+            features["real"].append(i3d_features(metrics.i3d, images))
+            for variant, frames in generated.items():
+                k = min(fvd_k, frames.shape[1])
+                clips = torch.cat([context[:, None].expand(-1, k, -1, -1, -1, -1), frames[:, :k]], dim=2)
+                features[variant].append(i3d_features(metrics.i3d, clips.flatten(0, 1)).reshape(len(batch), k, -1))
+        phases.append(phase_of_labels(labels[:, cfg.context - 1:].cpu().numpy()))
+        for j in range(len(batch)):
+            if start + j < cfg.grid_sequences:
+                grid.append({"truth": images[j].cpu(), "samples": generated["model"][j].cpu()})
+        bar.update(len(batch))
+    bar.close()
+    seconds = time.perf_counter() - started
+
+    phase_array = np.concatenate(phases) if labelled else None
+    results: dict = {v: {} for v in VARIANTS}
+    for variant in VARIANTS:
+        for name in metrics.frame:
+            results[variant][name] = summarise_frame_metric(np.concatenate(scores[variant][name]),
+                                                            HIGHER_IS_BETTER[name], phase_array)
+        if metrics.i3d is not None:
+            results[variant]["fvd"] = fvd_over_samples(np.concatenate(features["real"]),
+                                                       np.concatenate(features[variant]), cfg.fvd_batch)
+    protocol = {
+        "checkpoint": str(cfg.checkpoint), "model_config": payload["model_config"],
+        "trained_steps": payload.get("step"), "data": list(cfg.data), "split": cfg.split,
+        "sequences": len(items), "windows_available": len(dataset),
+        "episodes": len({dataset.windows[int(i)][0] for i in chosen}), "samples": cfg.samples,
+        "context": cfg.context, "horizon": cfg.horizon, "seed": cfg.seed, "device": str(device),
+        "psnr": "per frame, data range 1.0, MSE + 1e-10 (identical frames: 100 dB)",
+        "ssim": "per frame, 11x11 Gaussian window sigma 1.5, K1 0.01, K2 0.03, data range 1.0, valid region",
+        "lpips": metrics.lpips.describe() if metrics.lpips is not None else None,
+        "fvd": None if metrics.i3d is None else {
+            "network": "I3D Kinetics-400 logits (400-d, averaged over time)", "weights": str(metrics.i3d_path),
+            "resize": RESIZE_METHOD, "frames": cfg.context + cfg.horizon, "batch": min(cfg.fvd_batch, len(items)),
+            "generated_per_sequence": fvd_k, "real_videos": len(items), "generated_videos": len(items) * fvd_k},
+        "best_of_n": "per metric, the sample with the best time-averaged score of each sequence",
+        "phases": {k: list(v) for k, v in PHASES.items()} if labelled else "unlabelled data: overall only",
+        "unavailable": metrics.unavailable, "seconds": seconds, "config": asdict(cfg)}
+    report = {"protocol": protocol, "results": results}
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_report(out, report, grid)
+    return report

@@ -1,0 +1,48 @@
+"""Per-frame quality on images in [0, 1] (data range 1.0), the protocol of FACTS section 4.
+
+Both functions take (..., C, H, W) tensors and return one value per image (...).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+# Identical images have MSE 0 and infinite PSNR; the epsilon caps them at 100 dB.
+PSNR_EPS = 1e-10
+SSIM_WINDOW, SSIM_SIGMA, SSIM_K1, SSIM_K2 = 11, 1.5, 0.01, 0.03
+
+
+def psnr(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """PSNR (dB) per image over (C, H, W), data range 1.0, at most 100 dB."""
+    mse = ((prediction.float() - target.float()) ** 2).mean(dim=(-3, -2, -1))
+    return 10 * torch.log10(1.0 / (mse + PSNR_EPS))
+
+
+def _gaussian_window(device: torch.device) -> torch.Tensor:
+    x = torch.arange(SSIM_WINDOW, dtype=torch.float64, device=device) - (SSIM_WINDOW - 1) / 2
+    g = torch.exp(-(x**2) / (2 * SSIM_SIGMA**2))
+    g = g / g.sum()
+    return (g[:, None] * g[None, :])[None, None]
+
+
+def ssim(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """SSIM per image: 11x11 Gaussian window (sigma 1.5), K1 0.01, K2 0.03, data range 1.0.
+
+    Local statistics use population (not sample) variances, the map is taken where the
+    window fits inside the image (no padding), then averaged over pixels and channels:
+    scikit-image's ``gaussian_weights=True`` settings.
+    """
+    shape = prediction.shape
+    x = prediction.reshape(-1, 1, *shape[-2:]).double()
+    y = target.reshape(-1, 1, *shape[-2:]).double()
+    window = _gaussian_window(x.device)
+    blur = lambda image: F.conv2d(image, window)  # noqa: E731
+    mu_x, mu_y = blur(x), blur(y)
+    var_x = blur(x * x) - mu_x**2
+    var_y = blur(y * y) - mu_y**2
+    cov = blur(x * y) - mu_x * mu_y
+    c1, c2 = SSIM_K1**2, SSIM_K2**2
+    ssim_map = ((2 * mu_x * mu_y + c1) * (2 * cov + c2)) / ((mu_x**2 + mu_y**2 + c1) * (var_x + var_y + c2))
+    per_channel = ssim_map.mean(dim=(-2, -1)).view(*shape[:-2])
+    return per_channel.mean(dim=-1).float()

@@ -1,0 +1,134 @@
+"""What ``evaluate-vpgo`` writes: metrics.json, report.md (the paper's tables), PNG plots and a GIF."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from collect.files import atomic_write
+from sim.media import contact_sheet, upscale, write_gif, write_png
+
+LABELS = {"model": "VP-GO", "shuffled_actions": "VP-GO, shuffled actions", "copy_last_frame": "copy last frame"}
+TITLES = {"psnr": "PSNR (dB)", "ssim": "SSIM", "lpips": "LPIPS", "fvd": "FVD"}
+
+
+def _cell(entry: dict | None, metric: str) -> str:
+    if entry is None:
+        return "-"
+    scale, digits = (100.0, 1) if metric == "ssim" else (1.0, 3 if metric == "lpips" else 1)
+    return f"{entry['mean'] * scale:.{digits}f} ± {entry['se'] * scale:.{digits}f}"
+
+
+def overall_table(results: dict, metrics: list[str]) -> str:
+    frame = [m for m in metrics if m != "fvd"]
+    head = "| | " + " | ".join(f"{TITLES[m]} best | {TITLES[m]} average" for m in frame)
+    head += " | FVD |" if "fvd" in metrics else " |"
+    rule = "|---" * (1 + 2 * len(frame) + ("fvd" in metrics)) + "|"
+    rows = [head, rule]
+    for variant, label in LABELS.items():
+        entry = results[variant]
+        cells = [f"{_cell(entry[m]['best'], m)} | {_cell(entry[m]['average'], m)}" for m in frame]
+        if "fvd" in metrics:
+            cells.append(_cell(entry["fvd"], "fvd"))
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def phase_table(results: dict, metrics: list[str], variant: str) -> str:
+    """Table A4/5's layout: stages as rows, best and average of N per metric."""
+    frame = [m for m in metrics if m != "fvd"]
+    entry = results[variant]
+    rows = ["| stage | " + " | ".join(f"{TITLES[m]} best | {TITLES[m]} average" for m in frame) + " |",
+            "|---" * (1 + 2 * len(frame)) + "|"]
+    stages = [(p, lambda m, p=p: entry[m].get("phases", {}).get(p)) for p in ("approaching", "grasping", "moving")]
+    stages += [("average", lambda m: entry[m]), ("final goal", lambda m: entry[m]["final_goal"])]
+    for stage, get in stages:
+        cells = []
+        for m in frame:
+            found = get(m)
+            cells.append(f"{_cell(found['best'], m)} | {_cell(found['average'], m)}" if found else "- | -")
+        rows.append(f"| {stage} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def _plots(out: Path, results: dict, metrics: list[str]) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+    for metric in [m for m in metrics if m != "fvd"]:
+        fig, ax = plt.subplots(figsize=(5, 3.5), dpi=120)
+        for variant, label in LABELS.items():
+            curves = results[variant][metric]["per_frame"]
+            ahead = np.arange(1, len(curves["best"]) + 1)
+            line, = ax.plot(ahead, curves["average"], label=f"{label}, average", marker=".")
+            if variant != "copy_last_frame":
+                ax.plot(ahead, curves["best"], label=f"{label}, best of N", linestyle="--", color=line.get_color())
+        ax.set_xlabel("frames ahead")
+        ax.set_ylabel(TITLES[metric])
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        name = f"{metric}_vs_horizon.png"
+        with atomic_write(out / name) as tmp:
+            fig.savefig(tmp, format="png")
+        plt.close(fig)
+        names.append(name)
+    return names
+
+
+def _to_uint8(frames) -> np.ndarray:
+    return (frames.clamp(0, 1).permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
+
+
+def _grid(out: Path, grid: list[dict], best: list[int], context: int) -> list[str]:
+    """Rows per sequence: ground truth, best-PSNR sample, a random sample (sample 0)."""
+    if not grid:
+        return []
+    rows, gif = [], []
+    for i, seq in enumerate(grid):
+        truth = _to_uint8(seq["truth"])
+        pad = truth[:context]
+        for frames in (truth, np.concatenate([pad, _to_uint8(seq["samples"][best[i]])]),
+                       np.concatenate([pad, _to_uint8(seq["samples"][0])])):
+            rows.append(frames)
+    width = len(rows[0])
+    write_png(out / "predictions.png", upscale(contact_sheet([f for r in rows for f in r], columns=width), 2))
+    for t in range(width):
+        gif.append(upscale(contact_sheet([r[t] for r in rows], columns=3), 2))
+    write_gif(out / "predictions.gif", gif, fps=4)
+    return ["predictions.png", "predictions.gif"]
+
+
+def write_report(out: Path, report: dict, grid: list[dict]) -> None:
+    protocol, results = report["protocol"], report["results"]
+    metrics = [m for m in protocol["config"]["metrics"] if m not in protocol["unavailable"]]
+    pictures = _plots(out, results, metrics)
+    best = results["model"]["psnr"]["best_sample_index"] if "psnr" in metrics else [0] * len(grid)
+    pictures += _grid(out, grid, best, protocol["context"])
+    lines = [f"# VP-GO evaluation: `{protocol['checkpoint']}`", "",
+             f"{protocol['sequences']} sequences ({protocol['episodes']} episodes, split `{protocol['split']}`) x "
+             f"{protocol['samples']} samples, {protocol['context']} context frames, {protocol['horizon']} predicted; "
+             f"mean ± standard error over sequences. Best: the sample with the best time-averaged score per "
+             f"sequence and metric; average: the mean over the samples. SSIM in percent.", "",
+             overall_table(results, metrics), ""]
+    if protocol["fvd"]:
+        f = protocol["fvd"]
+        lines += [f"FVD: {f['real_videos']} real vs {f['generated_per_sequence']} x {f['real_videos']} generated "
+                  f"clips of {f['frames']} frames, one distance per sample index over batches of {f['batch']} "
+                  f"(mean ± se over those); {f['network']}, weights `{f['weights']}`, resize {f['resize']}.", ""]
+    for name, message in protocol["unavailable"].items():
+        lines += [f"{name.upper()} not reported: {message}", ""]
+    if isinstance(protocol["phases"], dict):
+        for variant in ("model", "copy_last_frame"):
+            lines += [f"## Per stage ({LABELS[variant]})", "", phase_table(results, metrics, variant), ""]
+    lines += [f"Evaluation took {protocol['seconds']:.0f} s on {protocol['device']}.", ""]
+    lines += [f"![{p}]({p})" for p in pictures if p.endswith(".png")]
+    with atomic_write(out / "metrics.json") as tmp:
+        tmp.write_text(json.dumps(report, indent=1))
+    with atomic_write(out / "report.md") as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
