@@ -52,6 +52,28 @@ def sample_target(env: PandaHeapEnv, rng: np.random.Generator, cfg: SamplerConfi
     return np.array([*rng.uniform(low, high), scene.floor_z + cfg.drop_height])
 
 
+def grasp_at(env: PandaHeapEnv, points: np.ndarray, surface: np.ndarray, target: np.ndarray,
+             cfg: SamplerConfig = SamplerConfig(), kind: SemanticActionType = GRASP_AND_MOVE,
+             fallback_yaw: float = 0.0, yaw_offset: float = 0.0) -> SemanticAction:
+    """The grasp of heap surface point ``surface`` (one of ``points``), bringing it to ``target``.
+
+    The yaw closes the fingers across the local patch (``fallback_yaw`` where the patch has
+    fewer than 3 points), plus ``yaw_offset``; the opening is the patch width plus a margin.
+    """
+    patch = _patch(points, surface, cfg)
+    yaw = (closing_yaw(patch) if len(patch) >= 3 else fallback_yaw) + yaw_offset
+    opening = min(width_across(patch, yaw) + cfg.opening_margin, 2 * env.finger_travel)
+    grasp = surface - np.array([0.0, 0.0, cfg.grasp_depth])
+    return SemanticAction(grasp_point=grasp, yaw=yaw, target_point=np.asarray(target, float), opening=opening,
+                          kind=kind)
+
+
+def _patch(points: np.ndarray, surface: np.ndarray, cfg: SamplerConfig) -> np.ndarray:
+    patch = points[np.linalg.norm(points[:, :2] - surface[:2], axis=1) < cfg.patch_radius]
+    # The patch is the part of the surface near the picked point's height: its own object.
+    return patch[patch[:, 2] > surface[2] - 0.03]
+
+
 def sample_grasp(env: PandaHeapEnv, rng: np.random.Generator, cfg: SamplerConfig = SamplerConfig(),
                  kind: SemanticActionType = GRASP_AND_MOVE) -> SemanticAction | None:
     """A grasp on a random heap surface point, or None when the box looks empty."""
@@ -59,14 +81,8 @@ def sample_grasp(env: PandaHeapEnv, rng: np.random.Generator, cfg: SamplerConfig
     if len(points) == 0:
         return None
     surface = points[int(rng.integers(len(points)))]
-    patch = points[np.linalg.norm(points[:, :2] - surface[:2], axis=1) < cfg.patch_radius]
-    # The patch is the part of the surface near the picked point's height: its own object.
-    patch = patch[patch[:, 2] > surface[2] - 0.03]
-    yaw = closing_yaw(patch) if len(patch) >= 3 else float(rng.uniform(-np.pi / 2, np.pi / 2))
-    opening = min(width_across(patch, yaw) + cfg.opening_margin, 2 * env.finger_travel)
-    grasp = surface - np.array([0.0, 0.0, cfg.grasp_depth])
-    return SemanticAction(grasp_point=grasp, yaw=yaw, target_point=sample_target(env, rng, cfg),
-                          opening=opening, kind=kind)
+    fallback = float(rng.uniform(-np.pi / 2, np.pi / 2)) if len(_patch(points, surface, cfg)) < 3 else 0.0
+    return grasp_at(env, points, surface, sample_target(env, rng, cfg), cfg, kind, fallback)
 
 
 def object_at(env: PandaHeapEnv, point: np.ndarray) -> str | None:

@@ -1,0 +1,72 @@
+"""Command line: ``run-visual-mpc`` and ``make-goal`` (thin wrappers around :mod:`planner.run`, :mod:`planner.goals`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+
+from planner.mpc import PLANNERS, MPCConfig
+
+
+def run_visual_mpc_main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="run-visual-mpc", description="Visual MPC with VP-GO towards a goal image.")
+    parser.add_argument("--goal", required=True, help="goal image (PNG, RGB); a goal.json beside it enables success")
+    parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped small model)")
+    parser.add_argument("--planner", choices=PLANNERS, default="semantic")
+    parser.add_argument("--seed", type=int, default=None, help="scene seed (default: the goal.json's, else 0)")
+    parser.add_argument("--max-steps", type=int, default=MPCConfig.max_steps, help="environment steps")
+    parser.add_argument("--samples", type=int, default=None,
+                        help="candidates per iteration (cem/icem samples, semantic candidates)")
+    parser.add_argument("--iterations", type=int, default=None, help="optimiser iterations per replanning")
+    parser.add_argument("--model-samples", type=int, default=1, help="model samples averaged per candidate")
+    parser.add_argument("--cost", choices=("l2", "l1", "feature"), default="l2")
+    parser.add_argument("--radius", type=float, default=0.04, help="success radius (m)")
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    parser.add_argument("--out", required=True, help="output directory")
+    args = parser.parse_args(argv)
+    if args.max_steps < 1 or (args.samples is not None and args.samples < 2):
+        parser.error("--max-steps must be at least 1 and --samples at least 2")
+
+    from planner.goals import GoalError
+    from planner.predictor import ModelMismatch
+    from planner.run import run_visual_mpc
+    from vpgo.checkpoint import CheckpointError
+
+    cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples)
+    changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
+    if changes:
+        semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
+        cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
+                      semantic=replace(cfg.semantic, **semantic))
+    try:
+        result = run_visual_mpc(args.goal, args.out, cfg, args.checkpoint, args.seed, args.device, args.radius)
+    except (GoalError, CheckpointError, ModelMismatch, ValueError) as error:
+        sys.exit(f"run-visual-mpc: {error}")
+    verdict = {None: "not judged (no goal.json for this seed)", True: "SUCCESS", False: "failure"}[result["success"]]
+    detail = result["success_detail"]
+    if detail:
+        verdict += f" (moved object {detail['moved_object_error'] * 100:.1f} cm from its goal position)"
+    print(f"{result['planner']}: {result['steps']} steps, cost {result['initial_cost']:.4f} -> "
+          f"{result['final_cost']:.4f}; {verdict}")
+    print(f"video: {result['outputs']['video']}\nresult: {result['outputs']['result']}")
+
+
+def make_goal_main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="make-goal", description="A goal image from a scripted grasp-and-move.")
+    parser.add_argument("--seed", type=int, required=True, help="scene seed")
+    parser.add_argument("--out", required=True, help="goal image path (PNG); goal.json is written beside it")
+    args = parser.parse_args(argv)
+
+    from planner.goals import GoalError, make_goal
+    from sim.env import PandaHeapEnv
+
+    env = PandaHeapEnv()
+    try:
+        goal = make_goal(env, args.seed, args.out)
+    except GoalError as error:
+        sys.exit(f"make-goal: {error}")
+    finally:
+        env.close()
+    print(f"goal: {args.out} ({goal['moved_object']} moved {goal['displacement'] * 100:.1f} cm); "
+          f"truth in {args.out.rsplit('/', 1)[0] + '/' if '/' in args.out else ''}goal.json")

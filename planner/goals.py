@@ -1,0 +1,148 @@
+"""Goal tasks: a scripted grasp-and-move from a seed's scene gives the goal image and the
+true object positions it shows; a run succeeds when its final scene matches them.
+
+Every run, planned or scripted, starts with :func:`start_episode`: the reset heap and
+one still step, so the model has its two context frames and the scripted goal is
+reachable exactly from where the planner starts.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from collect.files import atomic_write
+from collect.grasp_sampler import SamplerConfig, sample_grasp
+from collect.hierarchy import SEMANTIC_ACTIONS, SemanticAction
+from collect.policies import plan
+from sim.env import PandaHeapEnv
+from sim.media import write_png
+
+STILL = np.array([0.0, 0.0, 0.0, 0.0, -1.0])  # open gripper, no motion
+SUCCESS_RADIUS = 0.04  # m
+MIN_DISPLACEMENT = 0.08  # a goal moves its object at least this far (m), twice the success radius
+
+
+class GoalError(ValueError):
+    """No usable goal for this seed, or a goal file that cannot be used."""
+
+
+def start_episode(env: PandaHeapEnv, seed: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Reset to ``seed``'s heap and take one still step: (frames, actions) observed so far."""
+    first = env.reset(seed=seed)
+    second = env.step(STILL)
+    return [first.observation["rgb"], second.observation["rgb"]], [STILL.copy()]
+
+
+def object_positions(env: PandaHeapEnv) -> dict[str, list[float]]:
+    return {s.name: [float(v) for v in s.position] for s in env.object_states()}
+
+
+def action_to_json(action: SemanticAction) -> dict:
+    return {"kind": action.kind.name, "grasp_point": list(map(float, action.grasp_point)), "yaw": float(action.yaw),
+            "target_point": list(map(float, action.target_point)), "opening": float(action.opening),
+            "approach_height": float(action.approach_height)}
+
+
+def action_from_json(data: dict) -> SemanticAction:
+    return SemanticAction(grasp_point=np.array(data["grasp_point"]), yaw=data["yaw"],
+                          target_point=np.array(data["target_point"]), opening=data["opening"],
+                          approach_height=data["approach_height"], kind=SEMANTIC_ACTIONS[data["kind"]])
+
+
+def run_semantic_action(env: PandaHeapEnv, action: SemanticAction) -> list[np.ndarray]:
+    """Execute ``action``'s elementary movements; the frames after each step."""
+    return [env.step(m.action).observation["rgb"] for m in plan(env, action)]
+
+
+def make_goal(env: PandaHeapEnv, seed: int, out: str | Path, attempts: int = 10,
+              sampler: SamplerConfig = SamplerConfig()) -> dict:
+    """Script grasp-and-move actions from ``seed``'s scene until one carries an object at least
+    ``MIN_DISPLACEMENT``; write its last frame to ``out`` (PNG) and ``goal.json`` beside it."""
+    rng = np.random.default_rng(seed)
+    for attempt in range(attempts):
+        start_episode(env, seed)
+        before = object_positions(env)
+        action = sample_grasp(env, rng, sampler)
+        if action is None:
+            raise GoalError(f"seed {seed}: the box looks empty, no grasp to script")
+        frames = run_semantic_action(env, action)
+        after = object_positions(env)
+        moved = max(after, key=lambda n: np.linalg.norm(np.subtract(after[n], before[n])))
+        displacement = float(np.linalg.norm(np.subtract(after[moved], before[moved])))
+        if displacement >= MIN_DISPLACEMENT:
+            break
+    else:
+        raise GoalError(f"seed {seed}: no scripted grasp moved an object {MIN_DISPLACEMENT} m in {attempts} tries")
+    out = Path(out)
+    write_png(out, frames[-1])
+    goal = {"seed": seed, "image": out.name, "image_size": list(env.config.image_size), "moved_object": moved,
+            "displacement": displacement, "steps": len(frames) + 1, "attempt": attempt,
+            "object_positions": after, "start_positions": before, "action": action_to_json(action),
+            "made_by": f"make-goal --seed {seed}"}
+    with atomic_write(goal_json_path(out)) as tmp:
+        tmp.write_text(json.dumps(goal, indent=1))
+    return goal
+
+
+def goal_json_path(goal_image: str | Path) -> Path:
+    return Path(goal_image).with_name("goal.json")
+
+
+def read_goal_json(goal_image: str | Path) -> dict | None:
+    """The sidecar ``goal.json`` of a goal image, if there is one."""
+    path = goal_json_path(goal_image)
+    if not path.is_file():
+        return None
+    try:
+        goal = json.loads(path.read_text())
+        if not {"seed", "moved_object", "object_positions"} <= set(goal):
+            raise KeyError("seed, moved_object, object_positions")
+    except (json.JSONDecodeError, KeyError) as error:
+        raise GoalError(f"{path}: not a goal file made by make-goal ({error})") from None
+    return goal
+
+
+def judge(env: PandaHeapEnv, goal: dict, radius: float = SUCCESS_RADIUS) -> dict:
+    """Success: the moved object's centroid within ``radius`` of where the goal shows it, and
+    no other object further than ``radius`` from its goal position."""
+    final = object_positions(env)
+    errors = {name: float(np.linalg.norm(np.subtract(final[name], position)))
+              for name, position in goal["object_positions"].items()}
+    moved = goal["moved_object"]
+    others = [e for name, e in errors.items() if name != moved]
+    success = errors[moved] <= radius and all(e <= radius for e in others)
+    return {"success": bool(success), "moved_object": moved, "moved_object_error": errors[moved],
+            "max_other_error": max(others, default=0.0), "radius": radius, "errors": errors}
+
+
+def read_goal_image(path: str | Path, image_size: tuple[int, int]) -> np.ndarray:
+    """An RGB goal image as (H, W, 3) uint8 at ``image_size``; other sizes are resized with a warning."""
+    import warnings
+
+    import cv2
+    import imageio.v3 as iio
+
+    path = Path(path)
+    if not path.is_file():
+        raise GoalError(f"--goal {path}: no such file")
+    try:
+        image = np.asarray(iio.imread(path))
+    except Exception as error:
+        raise GoalError(f"--goal {path}: not a readable image ({type(error).__name__})") from None
+    if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
+        raise GoalError(f"--goal {path}: grey-scale image; expected an RGB image like the camera's")
+    if image.ndim != 3 or image.shape[2] != 3:
+        channels = image.shape[2] if image.ndim == 3 else image.ndim
+        what = "has an alpha channel" if channels == 4 else f"has {channels} channels"
+        raise GoalError(f"--goal {path}: {what}; expected an RGB image (3 channels)")
+    if image.dtype != np.uint8:
+        raise GoalError(f"--goal {path}: {image.dtype} pixels; expected 8-bit RGB")
+    h, w = image_size
+    if image.shape[:2] != (h, w):
+        warnings.warn(f"--goal {path}: {image.shape[0]}x{image.shape[1]} resized to the camera's {h}x{w}",
+                      stacklevel=2)
+        image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+    return image

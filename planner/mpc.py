@@ -1,0 +1,165 @@
+"""Closed-loop visual MPC in the simulator: imagine with the model, act, observe, replan.
+
+``cem`` and ``icem`` plan ``plan_actions`` actions, each repeated ``repeat`` steps (the
+horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
+executes all of its movements, then plans again while the budget allows and the
+observed cost keeps falling. ``random`` (a baseline) acts from the planners' initial
+action distribution without a model.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from planner.cost import goal_cost
+from planner.goals import start_episode
+from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
+from planner.predictor import Imagination
+from planner.semantic import SemanticPlanner, SemanticPlannerConfig
+from sim.env import PandaHeapEnv
+
+PLANNERS = ("cem", "icem", "semantic", "random")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    planner: str = "semantic"
+    max_steps: int = 40  # environment steps after the still start step
+    patience: int = 10  # cem/icem stop when the observed cost has not improved for this many steps
+    plan_actions: int = 5  # distinct actions per plan ...
+    repeat: int = 3  # ... each held this many steps: horizon 15
+    cost: str = "l2"
+    final_weight: float = 0.5
+    samples: int = 1  # model samples per candidate
+    # Initial action spread (dx, dy, dz m; dyaw rad; gripper): Visual Foresight's, scaled to
+    # this environment's 3 cm / 0.2 rad step bounds.
+    action_std: tuple[float, ...] = (0.02, 0.02, 0.02, np.pi / 18, 1.0)
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    icem: ICEMConfig = field(default_factory=ICEMConfig)
+    semantic: SemanticPlannerConfig = field(default_factory=SemanticPlannerConfig)
+
+
+@dataclass
+class Trajectory:
+    """What happened: frames[t] observed, predicted[t] the model's picture of frame t made at
+    the last replanning before it (None where nothing was predicted)."""
+
+    frames: list[np.ndarray]
+    actions: list[np.ndarray]
+    predicted: list[np.ndarray | None]
+    costs: list[float]  # observed cost of each frame against the goal
+    plan_seconds: list[float] = field(default_factory=list)
+    rollouts: list[int] = field(default_factory=list)
+    semantic_actions: list[dict] = field(default_factory=list)
+    stop_reason: str = ""
+
+
+def observed_cost(frame: np.ndarray, goal: torch.Tensor, cfg: MPCConfig) -> float:
+    """The planner's cost of one real frame (as a one-frame prediction)."""
+    image = torch.from_numpy(frame).permute(2, 0, 1).float()[None, None, None] / 255
+    return float(goal_cost(image, goal, "l1" if cfg.cost == "l1" else "l2", 1.0))
+
+
+def _uint8(frame: torch.Tensor) -> np.ndarray:
+    return (frame.clamp(0, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+
+
+class VisualMPC:
+    def __init__(self, env: PandaHeapEnv, model, goal_image: np.ndarray, cfg: MPCConfig = MPCConfig(),
+                 device: str | torch.device = "cpu"):
+        if cfg.planner not in PLANNERS:
+            raise ValueError(f"--planner must be one of {PLANNERS}, got {cfg.planner!r}")
+        self.env, self.model, self.cfg = env, model, cfg
+        self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
+        self.imagination = Imagination(model, samples=cfg.samples, device=device) if model is not None else None
+        encoder = getattr(model, "encoder", None)
+        self.cost = lambda frames: goal_cost(frames, self.goal, cfg.cost, cfg.final_weight, encoder)  # noqa: E731
+        bound = env.config.max_translation
+        self.high = np.array([bound, bound, bound, env.config.max_rotation, 1.0])
+        self.low = -self.high
+
+    def run(self, seed: int) -> Trajectory:
+        frames, actions = start_episode(self.env, seed)
+        trajectory = Trajectory(frames, actions, [None, None], [observed_cost(f, self.goal, self.cfg) for f in frames])
+        rng = np.random.default_rng(seed)
+        runner = {"cem": self._run_sequence, "icem": self._run_sequence, "semantic": self._run_semantic,
+                  "random": self._run_random}[self.cfg.planner]
+        runner(trajectory, rng)
+        return trajectory
+
+    def _act(self, trajectory: Trajectory, action: np.ndarray, predicted: np.ndarray | None) -> None:
+        frame = self.env.step(action).observation["rgb"]
+        trajectory.frames.append(frame)
+        trajectory.actions.append(np.asarray(action, float))
+        trajectory.predicted.append(predicted)
+        trajectory.costs.append(observed_cost(frame, self.goal, self.cfg))
+
+    def _expand(self, plans: np.ndarray) -> np.ndarray:
+        return np.repeat(plans, self.cfg.repeat, axis=1)
+
+    def _run_sequence(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
+        cfg = self.cfg
+        mean = np.zeros((cfg.plan_actions, 5))
+        mean[:, 4] = -1.0
+        std = np.broadcast_to(np.asarray(cfg.action_std), mean.shape)
+        icem = ICEM(cfg.icem, mean, std, self.low, self.high, rng) if cfg.planner == "icem" else None
+        best_cost, since_best = trajectory.costs[-1], 0
+        for _ in range(cfg.max_steps):
+            started = time.perf_counter()
+
+            def score(candidates: np.ndarray) -> np.ndarray:
+                predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions),
+                                                      self._expand(candidates))
+                return self.cost(predicted).numpy()
+
+            result = icem.plan(score) if icem else cem(score, mean, std, self.low, self.high, cfg.cem, rng)
+            first = self._expand(result.best[None])[:, :1]
+            predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions), first)
+            trajectory.plan_seconds.append(time.perf_counter() - started)
+            trajectory.rollouts.append(result.rollouts)
+            self._act(trajectory, first[0, 0], _uint8(predicted[0, 0, 0]))
+            if icem:
+                icem.shift()
+            if trajectory.costs[-1] < best_cost - 1e-6:
+                best_cost, since_best = trajectory.costs[-1], 0
+            else:
+                since_best += 1
+            if since_best >= cfg.patience:
+                trajectory.stop_reason = f"observed cost did not improve for {cfg.patience} steps"
+                return
+        trajectory.stop_reason = "step budget used"
+
+    def _run_semantic(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
+        from planner.goals import action_to_json
+
+        planner = SemanticPlanner(self.imagination, self.cost, self.cfg.semantic)
+        while True:
+            steps_left = self.cfg.max_steps - (len(trajectory.actions) - 1)
+            result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng)
+            if result is None:
+                trajectory.stop_reason = "the heap looks empty"
+                return
+            if len(result.movements) > steps_left:
+                trajectory.stop_reason = "step budget used"
+                return
+            trajectory.plan_seconds.append(result.seconds)
+            trajectory.rollouts.append(result.rollouts)
+            trajectory.semantic_actions.append({**action_to_json(result.action), "predicted_cost": result.cost,
+                                                "costs_per_iteration": result.costs_per_iteration})
+            before = trajectory.costs[-1]
+            for movement, predicted in zip(result.movements, result.predicted):
+                self._act(trajectory, movement.action, _uint8(predicted))
+            if trajectory.costs[-1] >= before:
+                trajectory.stop_reason = "observed cost stopped improving"
+                return
+
+    def _run_random(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
+        for _ in range(self.cfg.max_steps):
+            # Drift down to the heap, as the random collection policy does.
+            action = np.clip(rng.normal([0, 0, -0.01, 0, 0], self.cfg.action_std), self.low, self.high)
+            self._act(trajectory, action, None)
+        trajectory.stop_reason = "step budget used"

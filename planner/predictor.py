@@ -1,0 +1,61 @@
+"""The inference API planners use, and the checks that a model fits the environment.
+
+A model is anything with ``predict(context_frames, actions, samples) -> frames``:
+context (B, c, 3, H, W) in [0, 1], actions (B, c - 1 + horizon, A), result
+(B, samples, horizon, 3, H, W); VP-GO's :meth:`vpgo.model.VPGO.predict` is one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+
+
+class VideoModel(Protocol):
+    def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1) -> torch.Tensor: ...
+
+
+class ModelMismatch(ValueError):
+    """A checkpoint made for other images or actions than the environment's."""
+
+
+def check_model_fits(model, image_size: tuple[int, int], action_dim: int, source: str) -> None:
+    cfg = getattr(model, "cfg", None)
+    if cfg is None:
+        return
+    if tuple(cfg.image_size) != tuple(image_size):
+        raise ModelMismatch(f"{source}: trained on {cfg.image_size[0]}x{cfg.image_size[1]} images, the environment "
+                            f"renders {image_size[0]}x{image_size[1]}; use a checkpoint trained at that size")
+    if cfg.action_dim != action_dim:
+        raise ModelMismatch(f"{source}: trained with {cfg.action_dim}-d actions, the environment takes {action_dim}-d")
+    if cfg.use_state or cfg.use_labels:
+        raise ModelMismatch(f"{source}: needs robot-state or label inputs, which planned futures do not have")
+
+
+@dataclass
+class Imagination:
+    """Predicts futures of candidate action sequences from the observed history."""
+
+    model: VideoModel
+    context: int = 2
+    samples: int = 1  # model samples per candidate
+    chunk: int = 256  # candidates per model call
+    device: str | torch.device = "cpu"
+
+    def rollouts(self, frames: np.ndarray, past_actions: np.ndarray, candidates: np.ndarray) -> torch.Tensor:
+        """frames (>= context, H, W, 3) uint8 observed so far, past_actions (len(frames) - 1, A),
+        candidates (N, T, A) -> predicted (N, samples, T, 3, H, W) in [0, 1]."""
+        context = torch.from_numpy(np.ascontiguousarray(frames[-self.context:])).permute(0, 3, 1, 2).float() / 255
+        past = np.asarray(past_actions[len(past_actions) - (self.context - 1):], np.float32)
+        past = np.broadcast_to(past, (len(candidates), *past.shape)) if len(past) else \
+            np.zeros((len(candidates), 0, candidates.shape[-1]), np.float32)
+        actions = torch.from_numpy(np.concatenate([past, candidates.astype(np.float32)], axis=1))
+        out = []
+        for start in range(0, len(candidates), self.chunk):
+            batch = actions[start: start + self.chunk].to(self.device)
+            ctx = context[None].expand(len(batch), -1, -1, -1, -1).to(self.device)
+            out.append(self.model.predict(ctx, batch, self.samples).float().cpu())
+        return torch.cat(out)

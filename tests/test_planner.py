@@ -1,0 +1,206 @@
+import json
+import subprocess
+import sys
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+import torch
+
+from collect.episode import ELEMENT_VOCABULARY
+from collect.hierarchy import GRASP_AND_MOVE
+from planner.cost import goal_cost
+from planner.goals import (GoalError, action_from_json, judge, make_goal, read_goal_image, run_semantic_action,
+                           start_episode)
+from planner.mpc import MPCConfig, VisualMPC
+from planner.optim import ICEM, CEMConfig, ICEMConfig, cem, colored_noise
+from planner.predictor import Imagination, ModelMismatch, check_model_fits
+from planner.run import run_visual_mpc
+from planner.semantic import SemanticPlanner, SemanticPlannerConfig
+from sim import PandaHeapEnv
+from vpgo.model import CONFIGS, VPGOConfig
+
+LOW, HIGH = -np.ones(2), np.ones(2)
+
+
+def point_mass_cost(target):
+    """Known dynamics x_{t+1} = x_t + a_t from 0, cost ||x_T - target||^2 + 0.5 sum ||a_t||^2.
+    Its optimum moves evenly: a_t = target / (T + 0.5)."""
+    def score(candidates):
+        final = candidates.sum(axis=1)
+        return ((final - target) ** 2).sum(1) + 0.5 * (candidates**2).sum(axis=(1, 2))
+    return score
+
+
+def test_cem_finds_the_optimum_of_a_quadratic_cost():
+    target = np.array([1.2, -0.6])
+    result = cem(point_mass_cost(target), np.zeros((4, 2)), np.full((4, 2), 0.5), LOW, HIGH,
+                 CEMConfig(iterations=8, samples=300, elites=20), np.random.default_rng(0))
+    optimum = np.tile(target / 4.5, (4, 1))
+    assert result.best == pytest.approx(optimum, abs=0.04)
+    assert result.cost == pytest.approx(point_mass_cost(target)(optimum[None])[0], abs=2e-3)
+    assert result.rollouts == 8 * 300
+
+
+def test_icem_finds_it_with_fewer_rollouts_and_warm_starts():
+    target = np.array([1.2, -0.6])
+    cfg = ICEMConfig(iterations=8, samples=300, elites=20, population_decay=1.3)
+    planner = ICEM(cfg, np.zeros((4, 2)), np.full((4, 2), 0.5), LOW, HIGH, np.random.default_rng(0))
+    result = planner.plan(point_mass_cost(target))
+    optimum = np.tile(target / 4.5, (4, 1))
+    assert result.best == pytest.approx(optimum, abs=0.05)
+    assert result.rollouts < 8 * 300 / 2
+    planner.shift()
+    assert planner.mean[:3] == pytest.approx(result.best[1:], abs=0.3) and len(planner.kept) == 6
+    assert planner.kept[:, -1] == pytest.approx(np.zeros((6, 2)))
+
+
+def test_colored_noise_puts_power_at_low_frequencies():
+    rng = np.random.default_rng(0)
+    white, red = colored_noise(0.0, (500, 16, 1), rng), colored_noise(2.5, (500, 16, 1), rng)
+    step_change = lambda x: np.abs(np.diff(x, axis=1)).mean()  # noqa: E731
+    assert red.std() == pytest.approx(1.0, abs=0.05) and step_change(red) < 0.5 * step_change(white)
+
+
+class BlobModel:
+    """An analytic video model: a bright square whose pixel position is the running sum of
+    (dx, dy) in centimetres, from the image centre. It follows the inference API."""
+
+    cfg = VPGOConfig(**{**asdict(CONFIGS["tiny"]), "image_size": (24, 32)})
+
+    def predict(self, context, actions, samples=1):
+        position = torch.cumsum(actions[:, context.shape[1] - 1:, :2] * 100, dim=1)  # (B, T, 2) px
+        b, t = position.shape[:2]
+        ys, xs = torch.meshgrid(torch.arange(24.0), torch.arange(32.0), indexing="ij")
+        near = ((xs - 16 - position[..., 0, None, None]).abs() < 2.5) & ((ys - 12 - position[..., 1, None, None])
+                                                                         .abs() < 2.5)
+        frames = near.float()[:, :, None].expand(b, t, 3, 24, 32)
+        return frames[:, None].expand(b, samples, -1, -1, -1, -1)
+
+
+def test_cem_drives_an_analytic_video_model_to_the_goal_image():
+    model = BlobModel()
+    goal = model.predict(torch.zeros(1, 2, 3, 24, 32), torch.tensor([[[0, 0, 0, 0, 0], [0.05, -0.03, 0, 0, 0]]]))
+    imagination = Imagination(model)
+    frames, past = np.zeros((2, 24, 32, 3), np.uint8), np.zeros((1, 5))
+
+    def score(candidates):
+        return goal_cost(imagination.rollouts(frames, past, candidates), goal[0, 0, -1], final_weight=1.0).numpy()
+
+    low, high = np.array([-0.03, -0.03, 0, 0, 0]), np.array([0.03, 0.03, 0, 0, 0])
+    result = cem(score, np.zeros((3, 5)), np.full((3, 5), 0.02), low, high, CEMConfig(iterations=6, samples=200),
+                 np.random.default_rng(0))
+    assert result.best[:, :2].sum(0) == pytest.approx([0.05, -0.03], abs=0.011)
+
+
+def test_semantic_planner_produces_valid_hierarchical_actions(tiny_checkpoint):
+    from vpgo.checkpoint import model_from_checkpoint
+
+    env = PandaHeapEnv()
+    frames, actions = start_episode(env, 3)
+    goal = torch.from_numpy(frames[-1]).permute(2, 0, 1).float() / 255
+    planner = SemanticPlanner(Imagination(model_from_checkpoint(tiny_checkpoint)), lambda f: goal_cost(f, goal),
+                              SemanticPlannerConfig(iterations=2, candidates=6, elites=2))
+    plan = planner.plan(env, frames, actions, np.random.default_rng(0))
+    assert plan.rollouts == 12 and len(plan.costs_per_iteration) == 2
+    names = [m.element for m in plan.movements]
+    order = [n for i, n in enumerate(names) if i == 0 or names[i - 1] != n]
+    assert order == list(GRASP_AND_MOVE.element_names)
+    assert all(n in ELEMENT_VOCABULARY for n in names)
+    steps = np.array([m.action for m in plan.movements])
+    assert np.abs(steps[:, :3]).max() <= env.config.max_translation + 1e-9 and np.abs(steps[:, 4]).max() <= 1
+    assert np.all(plan.action.target_point[:2] >= env.workspace_low[:2] - 1e-9)
+    assert np.all(plan.action.target_point[:2] <= env.workspace_high[:2] + 1e-9)
+    assert plan.predicted.shape == (len(plan.movements), 3, 48, 64)
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def goal_task(tmp_path_factory):
+    out = tmp_path_factory.mktemp("goal") / "goal.png"
+    env = PandaHeapEnv()
+    goal = make_goal(env, 1000, out)
+    env.close()
+    return out, goal
+
+
+def test_the_scripted_goal_succeeds_and_doing_nothing_does_not(goal_task):
+    path, goal = goal_task
+    assert json.loads(path.with_name("goal.json").read_text())["moved_object"] == goal["moved_object"]
+    assert iio.imread(path).shape == (48, 64, 3) and goal["displacement"] >= 0.08
+    env = PandaHeapEnv()
+    start_episode(env, goal["seed"])
+    assert not judge(env, goal)["success"]
+    run_semantic_action(env, action_from_json(goal["action"]))
+    verdict = judge(env, goal)
+    assert verdict["success"] and verdict["moved_object_error"] < 0.01
+    env.close()
+
+
+def test_closed_loop_runs_write_all_outputs(goal_task, tiny_checkpoint, tmp_path):
+    path, goal = goal_task
+    fast = MPCConfig(planner="cem", max_steps=2, cem=CEMConfig(iterations=1, samples=8, elites=2))
+    result = run_visual_mpc(path, tmp_path / "cem", fast, str(tiny_checkpoint))
+    assert result["steps"] == 2 and len(result["planning_seconds_per_replan"]) == 2
+    assert result["rollouts_per_replan"] == [8, 8] and result["success"] is False
+    saved = json.loads((tmp_path / "cem" / "result.json").read_text())
+    assert len(saved["cost_per_step"]) == 4 and saved["seed"] == goal["seed"]
+    video = iio.imread(tmp_path / "cem" / "video.gif")
+    assert video.shape[0] == 4 and video.shape[2] == 3 * (3 * 64 + 4)
+    assert iio.imread(tmp_path / "cem" / "final.png").shape == (48, 64, 3)
+    semantic = replace(fast, planner="semantic", max_steps=40,
+                       semantic=SemanticPlannerConfig(iterations=1, candidates=3, elites=2))
+    result = run_visual_mpc(path, tmp_path / "sem", semantic, str(tiny_checkpoint))
+    assert len(result["semantic_actions"]) == 1 and 25 <= result["steps"] <= 40
+    assert isinstance(result["success"], bool) and (tmp_path / "sem" / "video.gif").is_file()
+
+
+def test_icem_and_random_planners_close_the_loop(goal_task, tiny_checkpoint):
+    from vpgo.checkpoint import model_from_checkpoint
+
+    env = PandaHeapEnv()
+    goal = iio.imread(goal_task[0])
+    cfg = MPCConfig(planner="icem", max_steps=3, icem=ICEMConfig(iterations=2, samples=8, elites=2))
+    trajectory = VisualMPC(env, model_from_checkpoint(tiny_checkpoint), goal, cfg).run(1000)
+    # Populations 8 then 8 / 1.25 = 6, one kept elite in the second iteration and the mean in
+    # the last; from the second control step on, the shifted kept elite joins the first too.
+    assert len(trajectory.frames) == 5 and trajectory.rollouts == [16, 17, 17]
+    assert all(p is not None for p in trajectory.predicted[2:])
+    random = VisualMPC(env, None, goal, replace(cfg, planner="random")).run(1000)
+    assert len(random.frames) == 5 and random.plan_seconds == []
+    env.close()
+
+
+def test_bad_goal_images_are_refused_clearly(tmp_path):
+    with pytest.raises(GoalError, match="no such file"):
+        read_goal_image(tmp_path / "none.png", (48, 64))
+    (tmp_path / "text.png").write_text("not an image")
+    with pytest.raises(GoalError, match="not a readable image"):
+        read_goal_image(tmp_path / "text.png", (48, 64))
+    iio.imwrite(tmp_path / "grey.png", np.zeros((48, 64), np.uint8))
+    with pytest.raises(GoalError, match="grey-scale"):
+        read_goal_image(tmp_path / "grey.png", (48, 64))
+    iio.imwrite(tmp_path / "alpha.png", np.zeros((48, 64, 4), np.uint8))
+    with pytest.raises(GoalError, match="alpha channel"):
+        read_goal_image(tmp_path / "alpha.png", (48, 64))
+    iio.imwrite(tmp_path / "big.png", np.full((96, 128, 3), 200, np.uint8))
+    with pytest.warns(UserWarning, match="96x128 resized to the camera's 48x64"):
+        assert read_goal_image(tmp_path / "big.png", (48, 64)).shape == (48, 64, 3)
+
+
+def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
+    from vpgo.checkpoint import model_from_checkpoint
+
+    model = model_from_checkpoint(tiny_checkpoint)
+    check_model_fits(model, (48, 64), 5, "tiny.pt")
+    with pytest.raises(ModelMismatch, match="trained on 48x64 images, the environment renders 96x128"):
+        check_model_fits(model, (96, 128), 5, "tiny.pt")
+    with pytest.raises(ModelMismatch, match="4-d"):
+        check_model_fits(model, (48, 64), 4, "tiny.pt")
+    cli = Path(sys.executable).with_name("run-visual-mpc")
+    iio.imwrite(tmp_path / "goal.png", np.zeros((48, 64, 4), np.uint8))
+    run = subprocess.run([str(cli), "--goal", str(tmp_path / "goal.png"), "--checkpoint", str(tiny_checkpoint),
+                          "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert run.returncode != 0 and "alpha channel" in run.stderr.strip().splitlines()[-1]
