@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml | $(PY)
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m collect.demo --out outputs/demo
+	$(PY) -m planner.demo --out outputs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -98,7 +98,7 @@ class VisualMPC:
         trajectory.predicted.append(predicted)
         trajectory.costs.append(observed_cost(frame, self.goal, self.cfg))
 
-    def _expand(self, plans: np.ndarray) -> np.ndarray:
+    def expand(self, plans: np.ndarray) -> np.ndarray:
         return np.repeat(plans, self.cfg.repeat, axis=1)
 
     def _run_sequence(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
@@ -113,11 +113,11 @@ class VisualMPC:
 
             def score(candidates: np.ndarray) -> np.ndarray:
                 predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions),
-                                                      self._expand(candidates))
+                                                      self.expand(candidates))
                 return self.cost(predicted).numpy()
 
             result = icem.plan(score) if icem else cem(score, mean, std, self.low, self.high, cfg.cem, rng)
-            first = self._expand(result.best[None])[:, :1]
+            first = self.expand(result.best[None])[:, :1]
             predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions), first)
             trajectory.plan_seconds.append(time.perf_counter() - started)
             trajectory.rollouts.append(result.rollouts)

@@ -68,3 +68,10 @@ def check_same_config(path: str | Path, saved: dict, expected: dict) -> None:
               for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k)]
     if differ:
         raise CheckpointError(f"{path}: made for another model config ({'; '.join(differ)})")
+
+
+def export_weights(source: str | Path, destination: str | Path) -> Path:
+    """A weights-only copy of a training checkpoint (no optimiser state): what ships as the default."""
+    payload = load_checkpoint(source)
+    keep = ("model", "model_config", "step", "train_config", "data")
+    return save_checkpoint(destination, {k: payload[k] for k in keep if k in payload})

@@ -1,0 +1,174 @@
+"""Visual-MPC benchmark: success on a fixed set of make-goal tasks, planners vs baselines.
+
+    python benchmarks/visual_mpc.py --out outputs/bench_mpc [--checkpoint CKPT]
+
+Tasks are make-goal's from seeds 1000.. (20 by default). For every task it runs the
+planners named by --planners in the same process and run, plus the two baselines:
+``random`` (actions from the planners' initial distribution, no model) and ``oracle``
+(the scripted semantic action that made the goal: the upper bound). It prints and
+writes success rate, the moved object's final error, planning time per replanning and
+model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comparison
+at equal final cost: both optimisers on the same first planning problem of each task
+at several sample budgets, reporting the predicted cost each reaches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import imageio.v3 as iio  # noqa: E402
+
+from planner.goals import action_from_json, judge, make_goal, run_semantic_action, start_episode  # noqa: E402
+from planner.mpc import MPCConfig, VisualMPC  # noqa: E402
+from planner.optim import ICEM, CEMConfig, ICEMConfig, cem  # noqa: E402
+from planner.run import load_planning_model  # noqa: E402
+from sim.env import PandaHeapEnv  # noqa: E402
+
+
+def goals(env: PandaHeapEnv, out: Path, seeds: list[int]) -> dict[int, tuple[Path, dict]]:
+    made = {}
+    for seed in tqdm(seeds, desc="goals", unit="task"):
+        path = out / "goals" / str(seed) / "goal.png"
+        if path.is_file() and path.with_name("goal.json").is_file():
+            made[seed] = (path, json.loads(path.with_name("goal.json").read_text()))
+        else:
+            made[seed] = (path, make_goal(env, seed, path))
+    return made
+
+
+def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConfig) -> dict:
+    started = time.perf_counter()
+    if planner == "oracle":
+        start_episode(env, goal["seed"])
+        run_semantic_action(env, action_from_json(goal["action"]))
+        plan_seconds, rollouts, steps = [], [], goal["steps"] - 1
+    else:
+        trajectory = VisualMPC(env, model, iio.imread(goal_path), replace(cfg, planner=planner)).run(goal["seed"])
+        plan_seconds, rollouts, steps = trajectory.plan_seconds, trajectory.rollouts, len(trajectory.actions) - 1
+    verdict = judge(env, goal)
+    return {"planner": planner, "seed": goal["seed"], "success": verdict["success"],
+            "moved_object_error": verdict["moved_object_error"], "max_other_error": verdict["max_other_error"],
+            "steps": steps, "plan_seconds": plan_seconds, "rollouts": rollouts,
+            "wall_seconds": time.perf_counter() - started}
+
+
+def optimiser_budgets(env, model, goal_path: Path, goal: dict, cfg: MPCConfig, budgets: list[int]) -> list[dict]:
+    """CEM and iCEM on the first planning problem of a task: predicted cost reached per budget."""
+    mpc = VisualMPC(env, model, iio.imread(goal_path), cfg)
+    frames, actions = start_episode(env, goal["seed"])
+
+    def score(candidates):
+        return mpc.cost(mpc.imagination.rollouts(np.stack(frames), np.stack(actions), mpc.expand(candidates))).numpy()
+
+    mean = np.zeros((cfg.plan_actions, 5))
+    mean[:, 4] = -1.0
+    std = np.broadcast_to(np.asarray(cfg.action_std), mean.shape)
+    rows = []
+    for budget in budgets:
+        for name in ("cem", "icem"):
+            rng = np.random.default_rng(goal["seed"])
+            if name == "cem":
+                result = cem(score, mean, std, mpc.low, mpc.high, replace(cfg.cem, samples=budget), rng)
+            else:
+                result = ICEM(replace(cfg.icem, samples=budget), mean, std, mpc.low, mpc.high, rng).plan(score)
+            rows.append({"seed": goal["seed"], "optimiser": name, "samples": budget, "rollouts": result.rollouts,
+                         "predicted_cost": result.cost})
+    return rows
+
+
+def table(rows: list[dict], planners: list[str]) -> str:
+    lines = ["| planner | tasks | success | moved-object error (cm) | planning s / replan | rollouts / replan |",
+             "|---|---|---|---|---|---|"]
+    for planner in planners:
+        mine = [r for r in rows if r["planner"] == planner]
+        if not mine:
+            continue
+        wins = sum(r["success"] for r in mine)
+        error = np.array([r["moved_object_error"] for r in mine]) * 100
+        seconds = [s for r in mine for s in r["plan_seconds"]]
+        rollouts = [n for r in mine for n in r["rollouts"]]
+        lines.append(f"| {planner} | {len(mine)} | {wins}/{len(mine)} ({100 * wins / len(mine):.0f}%) | "
+                     f"{np.median(error):.1f} median, {error.mean():.1f} mean | "
+                     f"{np.mean(seconds) if seconds else 0:.1f} | {np.mean(rollouts) if rollouts else 0:.0f} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped model)")
+    parser.add_argument("--out", default="outputs/bench_visual_mpc")
+    parser.add_argument("--tasks", type=int, default=20, help="goal tasks, seeds 1000 ..")
+    parser.add_argument("--planners", default="semantic,cem,icem", help="comma-separated; random and oracle "
+                        "always run")
+    parser.add_argument("--sequence-tasks", type=int, default=None,
+                        help="run cem/icem on only the first N tasks (they cost far more per task)")
+    parser.add_argument("--sequence-samples", type=int, default=None, help="cem/icem samples (default 200)")
+    parser.add_argument("--max-steps", type=int, default=40)
+    parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
+    parser.add_argument("--optimiser-tasks", type=int, default=3)
+    args = parser.parse_args()
+
+    out = Path(args.out)
+    env = PandaHeapEnv()
+    model, checkpoint = load_planning_model(args.checkpoint, "cpu", env.config.image_size)
+    cfg = MPCConfig(max_steps=args.max_steps)
+    if args.sequence_samples:
+        cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),
+                      icem=replace(cfg.icem, samples=args.sequence_samples))
+    seeds = list(range(1000, 1000 + args.tasks))
+    tasks = goals(env, out, seeds)
+    planners = [p for p in args.planners.split(",") if p] + ["random", "oracle"]
+    jobs = [(p, s) for p in planners for s in seeds
+            if p not in ("cem", "icem") or args.sequence_tasks is None or s < 1000 + args.sequence_tasks]
+    rows = []
+    results_path = out / "results.jsonl"
+    done = {}
+    if results_path.is_file():  # resume an interrupted benchmark
+        done = {(r["planner"], r["seed"]): r for r in map(json.loads, results_path.read_text().splitlines())}
+    with open(results_path, "a") as log:
+        for planner, seed in tqdm(jobs, desc="visual MPC", unit="run"):
+            if (planner, seed) in done:
+                rows.append(done[(planner, seed)])
+                continue
+            row = run_task(env, model, planner, *tasks[seed], cfg)
+            rows.append(row)
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+    budget_rows = []
+    if args.optimiser_budgets:
+        budgets = [int(b) for b in args.optimiser_budgets.split(",")]
+        for seed in seeds[: args.optimiser_tasks]:
+            budget_rows += optimiser_budgets(env, model, *tasks[seed], cfg, budgets)
+    env.close()
+
+    machine = f"{platform.machine()}, {__import__('os').cpu_count()} cores, torch CPU"
+    command = "python benchmarks/visual_mpc.py " + " ".join(sys.argv[1:])
+    text = [f"Visual MPC on {args.tasks} make-goal tasks (seeds {seeds[0]}-{seeds[-1]}), model `{checkpoint}`, "
+            f"{machine}. Command: `{command}`", "", table(rows, planners)]
+    if budget_rows:
+        text += ["", "| optimiser | samples | rollouts per replan | predicted cost (mean over tasks) |", "|---|---|---|---|"]
+        for budget in sorted({r["samples"] for r in budget_rows}):
+            for name in ("cem", "icem"):
+                mine = [r for r in budget_rows if r["samples"] == budget and r["optimiser"] == name]
+                text.append(f"| {name} | {budget} | {mine[0]['rollouts']} | "
+                            f"{np.mean([r['predicted_cost'] for r in mine]):.5f} |")
+    print("\n".join(text))
+    (out / "summary.md").write_text("\n".join(text) + "\n")
+    (out / "summary.json").write_text(json.dumps({"command": command, "machine": machine,
+                                                  "checkpoint": str(checkpoint), "rows": rows,
+                                                  "optimiser_budgets": budget_rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""The paper's pipeline, one command: collect -> pre-train -> fine-tune -> evaluate -> plan.
+
+    python scripts/pipeline.py --scale smoke|cpu|paper --out outputs/pipeline_<scale>
+
+Every stage is the command a user would type (printed before it runs), so a cluster
+user can take any stage out and run it elsewhere. Stages whose output is complete are
+skipped; interrupted collection and training resume. Pre-training uses simulated
+RoboNet-style random exploration (``--policy random``) unless ``--pretrain-data``
+points at real RoboNet files; fine-tuning uses the grasp episodes.
+
+Scales: ``smoke`` (minutes; the integration test runs it: 2 collection shards and a
+2-process training), ``cpu`` (a few hours on 2 cores), ``paper`` (5000 episodes, the
+paper config, 400k steps, torchrun over all GPUs of the node; not run in CI).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+
+
+@dataclass(frozen=True)
+class Scale:
+    random_episodes: int
+    grasp_episodes: int
+    shards: int  # collection shards (array-job tasks on a cluster)
+    config: str
+    pretrain_steps: int
+    finetune_steps: int
+    batch_size: int
+    processes: str  # torchrun --nproc_per_node ("gpu": all GPUs)
+    precision: str
+    eval_samples: int
+    eval_sequences: int
+    fvd_samples: int | None
+    planner: list[str]
+
+
+SCALES = {
+    "smoke": Scale(6, 6, 2, "tiny", 4, 4, 2, "2", "fp32", 2, 3, 1,
+                   ["--planner", "cem", "--samples", "8", "--iterations", "1", "--max-steps", "1"]),
+    "cpu": Scale(500, 500, 1, "small", 2000, 2000, 16, "1", "fp32", 20, 256, 2, ["--planner", "semantic"]),
+    "paper": Scale(5000, 5000, 1, "paper", 400_000, 100_000, 16, "gpu", "bf16", 100, 256, None,
+                   ["--planner", "semantic", "--samples", "64", "--model-samples", "4", "--device", "cuda"]),
+}
+
+
+def stages(scale: Scale, out: Path, pretrain_data: str | None) -> list[tuple[str, list[str], Path]]:
+    """(name, command, output that marks the stage complete)."""
+    seed_args = ["--seed", "0"]
+
+    def collect(policy: str, n: int) -> list[tuple[str, list[str], Path]]:
+        folder = out / f"{policy}_episodes"
+        return [(f"collect {policy} {k}/{scale.shards}",
+                 [str(BIN / "collect-episodes"), "--n", str(n), "--policy", policy, "--out", str(folder),
+                  "--shard", f"{k}/{scale.shards}", "--workers", str(min(2, os.cpu_count() or 1)), "--quiet",
+                  *seed_args], folder / (f"summary_shard{k}of{scale.shards}.json" if scale.shards > 1
+                                          else "summary.json"))
+                for k in range(scale.shards)]
+
+    def train(name: str, data: str, steps: int, init: Path | None) -> tuple[str, list[str], Path]:
+        run = out / name
+        command = [str(BIN / "torchrun"), "--standalone", "--nproc_per_node", scale.processes, str(BIN / "train-vpgo")]
+        if scale.processes == "1":
+            command = [str(BIN / "train-vpgo")]
+        command += ["--data", data, "--out", str(run), "--config", scale.config, "--steps", str(steps),
+                    "--batch-size", str(scale.batch_size), "--precision", scale.precision, *seed_args]
+        if init:
+            command += ["--init", str(init)]
+        if (run / "checkpoint.pt").is_file():
+            command.append("--resume")
+        return (name, command, run / "final.pt")
+
+    plan = [("make goal", [str(BIN / "make-goal"), "--seed", "1000", "--out", str(out / "goal" / "goal.png")],
+             out / "goal" / "goal.json")]
+    pretrain_source = pretrain_data or str(out / "random_episodes")
+    fvd = ["--fvd-samples", str(scale.fvd_samples)] if scale.fvd_samples else []
+    return [
+        *([] if pretrain_data else collect("random", scale.random_episodes)),
+        *collect("grasp", scale.grasp_episodes),
+        train("pretrain", pretrain_source, scale.pretrain_steps, None),
+        train("finetune", str(out / "grasp_episodes"), scale.finetune_steps, out / "pretrain" / "final.pt"),
+        ("evaluate", [str(BIN / "evaluate-vpgo"), "--checkpoint", str(out / "finetune" / "final.pt"), "--data",
+                      str(out / "grasp_episodes"), "--split", "all" if scale.grasp_episodes < 100 else "test",
+                      "--samples", str(scale.eval_samples), "--sequences", str(scale.eval_sequences), *fvd,
+                      "--out", str(out / "evaluation"), *seed_args], out / "evaluation" / "report.md"),
+        *plan,
+        ("plan", [str(BIN / "run-visual-mpc"), "--goal", str(out / "goal" / "goal.png"), "--checkpoint",
+                  str(out / "finetune" / "final.pt"), *scale.planner, "--out", str(out / "visual_mpc")],
+         out / "visual_mpc" / "result.json"),
+    ]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scale", choices=sorted(SCALES), default="smoke")
+    parser.add_argument("--out", type=Path, default=None, help="default: outputs/pipeline_<scale>")
+    parser.add_argument("--pretrain-data", default=None, help="real RoboNet files to pre-train on instead")
+    parser.add_argument("--dry-run", action="store_true", help="print the commands only")
+    args = parser.parse_args(argv)
+    out = args.out or Path("outputs") / f"pipeline_{args.scale}"
+    for name, command, done in stages(SCALES[args.scale], out, args.pretrain_data):
+        if done.is_file():
+            print(f"[{name}] done: {done}")
+            continue
+        print(f"[{name}] {shlex.join(command)}", flush=True)
+        if not args.dry_run:
+            env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")} \
+                if Path(command[0]).name == "torchrun" else None
+            subprocess.run(command, check=True, env=env)
+    print(f"pipeline outputs: {out}")
+
+
+if __name__ == "__main__":
+    main()

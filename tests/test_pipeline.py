@@ -1,0 +1,43 @@
+import json
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+
+from collect.dataset import find_episode_files
+from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+import pipeline  # noqa: E402
+
+
+@pytest.mark.slow
+def test_smoke_pipeline_end_to_end(tmp_path, capsys):
+    out = tmp_path / "smoke"
+    pipeline.main(["--scale", "smoke", "--out", str(out)])
+    # Two collection shards combine into one dataset of distinct episodes per policy.
+    for policy in ("random", "grasp"):
+        folder = out / f"{policy}_episodes"
+        shards = [json.loads((folder / f"summary_shard{k}of2.json").read_text()) for k in range(2)]
+        assert [s["episodes"] for s in shards] == [3, 3]
+        files = find_episode_files([folder])
+        assert len(files) == 6
+        with h5py.File(files[0]) as f:
+            assert f["policy/actions"].shape[1] == 5
+    # The 2-process trainings ran to the end, the second from the first's weights.
+    pre, fine = load_checkpoint(out / "pretrain" / "final.pt"), load_checkpoint(out / "finetune" / "final.pt")
+    assert pre["step"] == fine["step"] == 4 and fine["train_config"]["init"].endswith("pretrain/final.pt")
+    assert len(pre["rng"]) == len(fine["rng"]) == 2  # one RNG state per process
+    model_from_checkpoint(out / "finetune" / "final.pt")
+    metrics = json.loads((out / "evaluation" / "metrics.json").read_text())
+    assert metrics["protocol"]["sequences"] == 3 and "fvd" in metrics["results"]["model"]
+    assert (out / "evaluation" / "report.md").read_text().startswith("# VP-GO evaluation")
+    result = json.loads((out / "visual_mpc" / "result.json").read_text())
+    assert result["steps"] == 1 and result["success"] is False
+    assert (out / "visual_mpc" / "video.gif").stat().st_size > 0
+    # A second run finds every stage complete and redoes nothing.
+    capsys.readouterr()
+    pipeline.main(["--scale", "smoke", "--out", str(out)])
+    lines = capsys.readouterr().out.splitlines()
+    assert all(line.startswith("[") and " done: " in line for line in lines[:-1]), lines
