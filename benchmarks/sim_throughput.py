@@ -9,6 +9,9 @@ rendering and the rest (Python). Run: ``.venv/bin/python benchmarks/sim_throughp
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
 import os
 import time
 
@@ -17,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from machine import machine  # noqa: E402
 from sim.env import PandaHeapEnv  # noqa: E402
 
 
@@ -80,8 +84,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--steps", type=int, default=30, help="env steps per seed (an episode)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = parser.parse_args()
     r = measure(range(args.seeds), args.steps)
+    if args.json:
+        args.json.write_text(json.dumps({**r, "machine": machine(), "command": " ".join(sys.argv)}, indent=1))
     print(f"env steps/s            {r['env_steps_per_s']:8.2f}   "
           f"(one step = {r['substeps']} physics steps of {r['timestep_ms']:g} ms)")
     print(f"raw physics env-steps/s{r['raw_physics_env_steps_per_s']:8.2f}   "

@@ -14,6 +14,9 @@ Run: .venv/bin/python benchmarks/train_throughput.py [--configs tiny small paper
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
 import resource
 import time
 
@@ -21,6 +24,7 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
+from machine import machine
 from vpgo.model import CONFIGS, VPGO
 
 
@@ -77,7 +81,9 @@ def main() -> None:
     parser.add_argument("--configs", nargs="+", default=["tiny", "small", "paper"])
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = parser.parse_args()
+    rows = []
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     print(f"{'config':8} {'batch':>5} {'s/step':>8} {'samples/s':>10} {'GFLOP/s':>8} | "
           f"{'plain conv GFLOP/s':>18} {'ratio':>6} | peak RSS so far, GiB")
@@ -93,6 +99,12 @@ def main() -> None:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
         print(f"{name:8} {batch:5d} {seconds:8.3f} {batch / seconds:10.1f} {rate:8.1f} | "
               f"{base_rate:18.1f} {rate / base_rate:6.2f} | {peak:.2f}")
+        rows.append({"config": name, "batch": batch, "seconds_per_step": seconds, "samples_per_s": batch / seconds,
+                     "gflops_per_s": rate, "plain_conv_gflops_per_s": base_rate, "ratio": rate / base_rate,
+                     "peak_rss_gib": peak})
+    if args.json:
+        args.json.write_text(json.dumps({"rows": rows, "machine": machine(), "command": " ".join(sys.argv),
+                                         "threads": torch.get_num_threads()}, indent=1))
 
 
 if __name__ == "__main__":

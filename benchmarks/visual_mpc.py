@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from dataclasses import replace
@@ -29,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import imageio.v3 as iio  # noqa: E402
 
+from machine import machine as describe_machine  # noqa: E402
 from planner.goals import action_from_json, judge, make_goal, run_semantic_action, start_episode  # noqa: E402
 from planner.mpc import MPCConfig, VisualMPC  # noqa: E402
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem  # noqa: E402
@@ -152,7 +152,7 @@ def main() -> None:
             budget_rows += optimiser_budgets(env, model, *tasks[seed], cfg, budgets)
     env.close()
 
-    machine = f"{platform.machine()}, {__import__('os').cpu_count()} cores, torch CPU"
+    machine = describe_machine()
     command = "python benchmarks/visual_mpc.py " + " ".join(sys.argv[1:])
     text = [f"Visual MPC on {args.tasks} make-goal tasks (seeds {seeds[0]}-{seeds[-1]}), model `{checkpoint}`, "
             f"{machine}. Command: `{command}`", "", table(rows, planners)]

@@ -1,0 +1,111 @@
+"""Shared by the experiment scripts: scales, data, train-then-evaluate, and the paper's tables.
+
+Every run is the commands a user types (collect-episodes, train-vpgo, evaluate-vpgo);
+finished runs are reused, so an interrupted experiment continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+
+
+@dataclass(frozen=True)
+class Scale:
+    episodes: int
+    config: str
+    steps: int
+    batch_size: int
+    samples: int
+    sequences: int
+    fvd_samples: int
+
+
+SCALES = {
+    "smoke": Scale(6, "tiny", 4, 2, 2, 3, 1),
+    "cpu": Scale(500, "small", 2000, 16, 20, 256, 2),
+    "paper": Scale(5000, "paper", 400_000, 16, 100, 256, 100),
+}
+
+
+def parser(description: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--grasp-data", default=None, help="grasp episodes (default: collected into OUT/data)")
+    p.add_argument("--random-data", default=None, help="random-exploration or RoboNet episodes, for A5")
+    return p
+
+
+def run(command: list[str]) -> None:
+    print(f"$ {shlex.join(command)}", flush=True)
+    subprocess.run(command, check=True)
+
+
+def data(args, policy: str) -> str:
+    given = args.grasp_data if policy == "grasp" else args.random_data
+    if given:
+        return given
+    folder = args.out / "data" / policy
+    if not (folder / "summary.json").is_file():
+        run([str(BIN / "collect-episodes"), "--n", str(SCALES[args.scale].episodes), "--policy", policy,
+             "--out", str(folder), "--seed", "0", "--quiet"])
+    return str(folder)
+
+
+def train(args, name: str, data_dir: str, extra: list[str] = (), steps: int | None = None) -> Path:
+    scale, run_dir = SCALES[args.scale], args.out / name
+    final = run_dir / "final.pt"
+    if not final.is_file():
+        resume = ["--resume"] if (run_dir / "checkpoint.pt").is_file() else []
+        run([str(BIN / "train-vpgo"), "--data", data_dir, "--out", str(run_dir), "--config", scale.config,
+             "--steps", str(steps or scale.steps), "--batch-size", str(scale.batch_size), "--seed", "0",
+             "--cache", *extra, *resume])
+    return final
+
+
+def evaluate(args, name: str, checkpoint: Path, data_dir: str) -> dict:
+    scale, report = SCALES[args.scale], args.out / name / "evaluation"
+    if not (report / "metrics.json").is_file():
+        split = "all" if scale.episodes < 100 else "test"
+        run([str(BIN / "evaluate-vpgo"), "--checkpoint", str(checkpoint), "--data", data_dir, "--split", split,
+             "--samples", str(scale.samples), "--sequences", str(scale.sequences), "--fvd-samples",
+             str(scale.fvd_samples), "--seed", "0", "--out", str(report)])
+    return json.loads((report / "metrics.json").read_text())
+
+
+def _cell(entry: dict | None, metric: str) -> str:
+    if not entry:
+        return "-"
+    scale = 100 if metric == "ssim" else 1
+    digits = 3 if metric == "lpips" else 1
+    return f"{entry['mean'] * scale:.{digits}f} ± {entry['se'] * scale:.{digits}f}"
+
+
+def table(rows: dict[str, dict]) -> str:
+    """The paper's A1-A3 layout: one row per variant, best / average of N per metric, FVD."""
+    lines = ["| variant | PSNR best | PSNR average | SSIM best | SSIM average | LPIPS best | LPIPS average | FVD |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, metrics in rows.items():
+        model = metrics["results"]["model"]
+        cells = []
+        for metric in ("psnr", "ssim", "lpips"):
+            entry = model.get(metric)
+            cells += [_cell(entry and entry["best"], metric), _cell(entry and entry["average"], metric)]
+        cells.append(_cell(model.get("fvd"), "fvd"))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write(args, title: str, body: str) -> None:
+    command = shlex.join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
+    text = f"# {title}\n\nMade by `python {command}` (scale {args.scale}).\n\n{body}\n"
+    (args.out / "table.md").write_text(text)
+    print(text)
