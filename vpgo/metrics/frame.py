@@ -6,7 +6,6 @@ Both functions take (..., C, H, W) tensors and return one value per image (...).
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 
 # Identical images have MSE 0 and infinite PSNR; the epsilon caps them at 100 dB.
 PSNR_EPS = 1e-10
@@ -19,11 +18,16 @@ def psnr(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return 10 * torch.log10(1.0 / (mse + PSNR_EPS))
 
 
-def _gaussian_window(device: torch.device) -> torch.Tensor:
+def _valid_blur_matrix(size: int, device: torch.device) -> torch.Tensor:
+    """(size, size - 10): right-multiplying by it applies the 11-tap Gaussian where it fits."""
     x = torch.arange(SSIM_WINDOW, dtype=torch.float64, device=device) - (SSIM_WINDOW - 1) / 2
-    g = torch.exp(-(x**2) / (2 * SSIM_SIGMA**2))
-    g = g / g.sum()
-    return (g[:, None] * g[None, :])[None, None]
+    taps = torch.exp(-(x**2) / (2 * SSIM_SIGMA**2))
+    taps = taps / taps.sum()
+    out = size - SSIM_WINDOW + 1
+    matrix = torch.zeros(size, out, dtype=torch.float64, device=device)
+    for k in range(SSIM_WINDOW):
+        matrix[torch.arange(out) + k, torch.arange(out)] = taps[k]
+    return matrix
 
 
 def ssim(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -31,18 +35,25 @@ def ssim(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
     Local statistics use population (not sample) variances, the map is taken where the
     window fits inside the image (no padding), then averaged over pixels and channels:
-    scikit-image's ``gaussian_weights=True`` settings.
+    scikit-image's ``gaussian_weights=True`` settings. The separable window is applied
+    as two matrix products (fast for many small images), in float32 (1e-6 of float64).
     """
     shape = prediction.shape
-    x = prediction.reshape(-1, 1, *shape[-2:]).double()
-    y = target.reshape(-1, 1, *shape[-2:]).double()
-    window = _gaussian_window(x.device)
-    blur = lambda image: F.conv2d(image, window)  # noqa: E731
+    x = prediction.reshape(-1, *shape[-2:]).float()
+    y = target.reshape(-1, *shape[-2:]).float()
+    rows = _valid_blur_matrix(shape[-2], x.device).T.float()
+    cols = _valid_blur_matrix(shape[-1], x.device).float()
+
+    def blur(image: torch.Tensor) -> torch.Tensor:  # two large matrix products, not N small ones
+        n, h, w = image.shape
+        across = (image.reshape(n * h, w) @ cols).view(n, h, -1)
+        down = rows @ across.transpose(0, 1).reshape(h, -1)
+        return down.view(rows.shape[0], n, -1).transpose(0, 1)
+
     mu_x, mu_y = blur(x), blur(y)
     var_x = blur(x * x) - mu_x**2
     var_y = blur(y * y) - mu_y**2
     cov = blur(x * y) - mu_x * mu_y
     c1, c2 = SSIM_K1**2, SSIM_K2**2
     ssim_map = ((2 * mu_x * mu_y + c1) * (2 * cov + c2)) / ((mu_x**2 + mu_y**2 + c1) * (var_x + var_y + c2))
-    per_channel = ssim_map.mean(dim=(-2, -1)).view(*shape[:-2])
-    return per_channel.mean(dim=-1).float()
+    return ssim_map.mean(dim=(-2, -1)).view(*shape[:-2]).mean(dim=-1).float()
