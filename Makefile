@@ -25,9 +25,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# Rewrites docs/results/*_throughput.json and the README's results section. The longer
+# benchmarks (benchmarks/visual_mpc.py, evaluate-vpgo) are documented in the README.
 bench: $(STAMP)
-	$(PY) benchmarks/sim_throughput.py
-	$(PY) benchmarks/train_throughput.py
+	$(PY) benchmarks/sim_throughput.py --json docs/results/sim_throughput.json
+	$(PY) benchmarks/train_throughput.py --json docs/results/train_throughput.json
+	$(PY) benchmarks/readme_results.py
 
 clean:
 	rm -rf $(VENV) outputs

@@ -174,6 +174,9 @@ def evaluate(cfg: EvalConfig) -> dict:
     items = [dataset[int(i)] for i in chosen]
     labelled = all(dataset.episodes[dataset.windows[int(i)][0]].labelled for i in chosen)
     fvd_k = min(cfg.samples, cfg.fvd_samples or cfg.samples)
+    # Picture rows spread over the selection (neighbouring windows look alike).
+    pictured = set(np.linspace(0, len(items) - 1, cfg.grid_sequences).round().astype(int).tolist()) \
+        if cfg.grid_sequences else set()
 
     scores = {v: {m: [] for m in metrics.frame} for v in VARIANTS}
     features = {"real": [], **{v: [] for v in VARIANTS}}
@@ -203,8 +206,8 @@ def evaluate(cfg: EvalConfig) -> dict:
                 features[variant].append(i3d_features(metrics.i3d, clips.flatten(0, 1)).reshape(len(batch), k, -1))
         phases.append(phase_of_labels(labels[:, cfg.context - 1:].cpu().numpy()))
         for j in range(len(batch)):
-            if start + j < cfg.grid_sequences:
-                grid.append({"truth": images[j].cpu(), "samples": generated["model"][j].cpu()})
+            if start + j in pictured:
+                grid.append({"index": start + j, "truth": images[j].cpu(), "samples": generated["model"][j].cpu()})
         bar.update(len(batch))
     bar.close()
     seconds = time.perf_counter() - started

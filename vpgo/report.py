@@ -14,10 +14,12 @@ LABELS = {"model": "VP-GO", "shuffled_actions": "VP-GO, shuffled actions", "copy
 TITLES = {"psnr": "PSNR (dB)", "ssim": "SSIM", "lpips": "LPIPS", "fvd": "FVD"}
 
 
-def _cell(entry: dict | None, metric: str) -> str:
+def cell(entry: dict | None, metric: str) -> str:
     if entry is None:
         return "-"
     scale, digits = (100.0, 1) if metric == "ssim" else (1.0, 3 if metric == "lpips" else 1)
+    if entry.get("n", 2) < 2:  # a single value has no standard error
+        return f"{entry['mean'] * scale:.{digits}f}"
     return f"{entry['mean'] * scale:.{digits}f} ± {entry['se'] * scale:.{digits}f}"
 
 
@@ -29,9 +31,9 @@ def overall_table(results: dict, metrics: list[str]) -> str:
     rows = [head, rule]
     for variant, label in LABELS.items():
         entry = results[variant]
-        cells = [f"{_cell(entry[m]['best'], m)} | {_cell(entry[m]['average'], m)}" for m in frame]
+        cells = [f"{cell(entry[m]['best'], m)} | {cell(entry[m]['average'], m)}" for m in frame]
         if "fvd" in metrics:
-            cells.append(_cell(entry["fvd"], "fvd"))
+            cells.append(cell(entry["fvd"], "fvd"))
         rows.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -48,7 +50,7 @@ def phase_table(results: dict, metrics: list[str], variant: str) -> str:
         cells = []
         for m in frame:
             found = get(m)
-            cells.append(f"{_cell(found['best'], m)} | {_cell(found['average'], m)}" if found else "- | -")
+            cells.append(f"{cell(found['best'], m)} | {cell(found['average'], m)}" if found else "- | -")
         rows.append(f"| {stage} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -90,10 +92,10 @@ def _grid(out: Path, grid: list[dict], best: list[int], context: int) -> list[st
     if not grid:
         return []
     rows, gif = [], []
-    for i, seq in enumerate(grid):
+    for seq in grid:
         truth = _to_uint8(seq["truth"])
         pad = truth[:context]
-        for frames in (truth, np.concatenate([pad, _to_uint8(seq["samples"][best[i]])]),
+        for frames in (truth, np.concatenate([pad, _to_uint8(seq["samples"][best[seq["index"]]])]),
                        np.concatenate([pad, _to_uint8(seq["samples"][0])])):
             rows.append(frames)
     width = len(rows[0])
@@ -108,7 +110,8 @@ def write_report(out: Path, report: dict, grid: list[dict]) -> None:
     protocol, results = report["protocol"], report["results"]
     metrics = [m for m in protocol["config"]["metrics"] if m not in protocol["unavailable"]]
     pictures = _plots(out, results, metrics)
-    best = results["model"]["psnr"]["best_sample_index"] if "psnr" in metrics else [0] * len(grid)
+    best = results["model"]["psnr"]["best_sample_index"] if "psnr" in metrics else \
+        [0] * (max((g["index"] for g in grid), default=0) + 1)
     pictures += _grid(out, grid, best, protocol["context"])
     lines = [f"# VP-GO evaluation: `{protocol['checkpoint']}`", "",
              f"{protocol['sequences']} sequences ({protocol['episodes']} episodes, split `{protocol['split']}`) x "

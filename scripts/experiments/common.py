@@ -14,6 +14,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from vpgo.report import cell
+
 BIN = Path(sys.executable).parent
 
 
@@ -81,14 +83,6 @@ def evaluate(args, name: str, checkpoint: Path, data_dir: str) -> dict:
     return json.loads((report / "metrics.json").read_text())
 
 
-def _cell(entry: dict | None, metric: str) -> str:
-    if not entry:
-        return "-"
-    scale = 100 if metric == "ssim" else 1
-    digits = 3 if metric == "lpips" else 1
-    return f"{entry['mean'] * scale:.{digits}f} ± {entry['se'] * scale:.{digits}f}"
-
-
 def table(rows: dict[str, dict]) -> str:
     """The paper's A1-A3 layout: one row per variant, best / average of N per metric, FVD."""
     lines = ["| variant | PSNR best | PSNR average | SSIM best | SSIM average | LPIPS best | LPIPS average | FVD |",
@@ -98,8 +92,8 @@ def table(rows: dict[str, dict]) -> str:
         cells = []
         for metric in ("psnr", "ssim", "lpips"):
             entry = model.get(metric)
-            cells += [_cell(entry and entry["best"], metric), _cell(entry and entry["average"], metric)]
-        cells.append(_cell(model.get("fvd"), "fvd"))
+            cells += [cell(entry and entry["best"], metric), cell(entry and entry["average"], metric)]
+        cells.append(cell(model.get("fvd"), "fvd"))
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
