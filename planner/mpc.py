@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from planner.cost import goal_cost
-from planner.goals import start_episode
+from planner.goals import action_to_json, start_episode
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
 from planner.predictor import Imagination
 from planner.semantic import SemanticPlanner, SemanticPlannerConfig
@@ -134,8 +134,6 @@ class VisualMPC:
         trajectory.stop_reason = "step budget used"
 
     def _run_semantic(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
-        from planner.goals import action_to_json
-
         planner = SemanticPlanner(self.imagination, self.cost, self.cfg.semantic)
         while True:
             steps_left = self.cfg.max_steps - (len(trajectory.actions) - 1)
