@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from planner.mpc import MPCConfig
 from planner.run import run_visual_mpc
 
 EXAMPLE_GOAL = Path(__file__).resolve().parents[1] / "examples" / "goal.png"
@@ -20,7 +21,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder")
     parser.add_argument("--goal", type=Path, default=EXAMPLE_GOAL, help="goal image (with its goal.json)")
     args = parser.parse_args(argv)
-    print(f"planning towards {args.goal} with the shipped VP-GO model (semantic CEM, 3 x 32 candidates) ...")
+    semantic = MPCConfig().semantic
+    print(f"planning towards {args.goal} with the shipped VP-GO model (semantic CEM, {semantic.iterations} x "
+          f"{semantic.candidates} candidates) ...")
     result = run_visual_mpc(args.goal, args.out)
     detail = result["success_detail"]
     verdict = "SUCCESS" if result["success"] else "failure"

@@ -33,7 +33,7 @@ class MPCConfig:
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
-    final_weight: float = 0.5
+    final_weight: float = 1.0  # the goal shows the end state: score the last predicted frame
     samples: int = 1  # model samples per candidate
     # Initial action spread (dx, dy, dz m; dyaw rad; gripper): Visual Foresight's, scaled to
     # this environment's 3 cm / 0.2 rad step bounds.

@@ -28,7 +28,7 @@ from sim.env import PandaHeapEnv
 @dataclass(frozen=True)
 class SemanticPlannerConfig:
     iterations: int = 3
-    candidates: int = 32  # per iteration
+    candidates: int = 64  # per iteration
     elites: int = 6
     yaw_std: float = 0.3  # rad, first-iteration spread of the yaw offset
     kind: str = "grasp_and_move"
