@@ -86,6 +86,7 @@ class VisualMPC:
         frames, actions = start_episode(self.env, seed)
         trajectory = Trajectory(frames, actions, [None, None], [observed_cost(f, self.goal, self.cfg) for f in frames])
         rng = np.random.default_rng(seed)
+        torch.manual_seed(seed)  # the model's latent samples
         runner = {"cem": self._run_sequence, "icem": self._run_sequence, "semantic": self._run_semantic,
                   "random": self._run_random}[self.cfg.planner]
         runner(trajectory, rng)
