@@ -71,9 +71,7 @@ def optimiser_budgets(env, model, goal_path: Path, goal: dict, cfg: MPCConfig, b
     def score(candidates):
         return mpc.cost(mpc.imagination.rollouts(np.stack(frames), np.stack(actions), mpc.expand(candidates))).numpy()
 
-    mean = np.zeros((cfg.plan_actions, 5))
-    mean[:, 4] = -1.0
-    std = np.broadcast_to(np.asarray(cfg.action_std), mean.shape)
+    mean, std = mpc.initial_distribution()
     rows = []
     for budget in budgets:
         for name in ("cem", "icem"):

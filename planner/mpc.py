@@ -102,11 +102,15 @@ class VisualMPC:
     def expand(self, plans: np.ndarray) -> np.ndarray:
         return np.repeat(plans, self.cfg.repeat, axis=1)
 
+    def initial_distribution(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and std (plan_actions, 5) of the cem/icem search: no motion, gripper open."""
+        mean = np.zeros((self.cfg.plan_actions, 5))
+        mean[:, 4] = -1.0
+        return mean, np.broadcast_to(np.asarray(self.cfg.action_std), mean.shape)
+
     def _run_sequence(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
         cfg = self.cfg
-        mean = np.zeros((cfg.plan_actions, 5))
-        mean[:, 4] = -1.0
-        std = np.broadcast_to(np.asarray(cfg.action_std), mean.shape)
+        mean, std = self.initial_distribution()
         icem = ICEM(cfg.icem, mean, std, self.low, self.high, rng) if cfg.planner == "icem" else None
         best_cost, since_best = trajectory.costs[-1], 0
         for _ in range(cfg.max_steps):

@@ -29,6 +29,7 @@ from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
 from vpgo.metrics import (LPIPS, MIN_FRAMES, RESIZE_METHOD, MetricUnavailable, frechet_distance, i3d_features,
                           load_i3d, psnr, ssim)
 from vpgo.model import VPGO
+from vpgo.train import resolve_device
 
 FRAME_METRICS = ("psnr", "ssim", "lpips")
 ALL_METRICS = (*FRAME_METRICS, "fvd")
@@ -59,14 +60,6 @@ class EvalConfig:
     fvd_samples: int | None = None  # generated clips per sequence for FVD; None: all samples
     grid_sequences: int = 4
     progress: bool = True
-
-
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda: no CUDA device is available to this torch")
-    return torch.device(name)
 
 
 def select_sequences(n_windows: int, wanted: int, seed: int) -> np.ndarray:
@@ -161,7 +154,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     """Run the protocol; writes ``metrics.json``, ``report.md`` and pictures to ``cfg.out``."""
     from vpgo.report import write_report
 
-    device = _device(cfg.device)
+    device = resolve_device(cfg.device)
     payload = load_checkpoint(cfg.checkpoint)
     model: VPGO = model_from_checkpoint(cfg.checkpoint).to(device).eval()
     image_size = model.cfg.image_size

@@ -109,7 +109,7 @@ def _distributed() -> tuple[int, int, int]:
     return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
 
 
-def _device(name: str, local_rank: int) -> torch.device:
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name == "cuda":
@@ -122,7 +122,7 @@ def _device(name: str, local_rank: int) -> torch.device:
 def train(cfg: TrainConfig) -> dict:
     """Train until ``cfg.steps``; returns the last logged metrics. Rank 0 writes everything."""
     rank, world, local_rank = _distributed()
-    device = _device(cfg.device, local_rank)
+    device = resolve_device(cfg.device, local_rank)
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     main = rank == 0
