@@ -9,7 +9,8 @@ planners named by --planners in the same process and run, plus the two baselines
 writes success rate, the moved object's final error, planning time per replanning and
 model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comparison
 at equal final cost: both optimisers on the same first planning problem of each task
-at several sample budgets, reporting the predicted cost each reaches.
+at several sample budgets, reporting the predicted cost each reaches. The planner
+``semantic-replan`` is ``semantic`` replanning the target after ``--replan-after``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import imageio.v3 as iio  # noqa: E402
 
 from machine import machine as describe_machine  # noqa: E402
+from planner.cli import element_names  # noqa: E402
 from planner.goals import action_from_json, judge, make_goal, run_semantic_action, start_episode  # noqa: E402
 from planner.mpc import MPCConfig, VisualMPC  # noqa: E402
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem  # noqa: E402
@@ -48,13 +50,14 @@ def goals(env: PandaHeapEnv, out: Path, seeds: list[int]) -> dict[int, tuple[Pat
 
 
 def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConfig) -> dict:
+    """One task with ``planner`` (a label: oracle, or cfg.planner with a variant suffix)."""
     started = time.perf_counter()
     if planner == "oracle":
         start_episode(env, goal["seed"])
         run_semantic_action(env, action_from_json(goal["action"]))
         plan_seconds, rollouts, steps = [], [], goal["steps"] - 1
     else:
-        trajectory = VisualMPC(env, model, iio.imread(goal_path), replace(cfg, planner=planner)).run(goal["seed"])
+        trajectory = VisualMPC(env, model, iio.imread(goal_path), cfg).run(goal["seed"])
         plan_seconds, rollouts, steps = trajectory.plan_seconds, trajectory.rollouts, len(trajectory.actions) - 1
     verdict = judge(env, goal)
     return {"planner": planner, "seed": goal["seed"], "success": verdict["success"],
@@ -107,12 +110,14 @@ def main() -> None:
     parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped model)")
     parser.add_argument("--out", default="outputs/bench_visual_mpc")
     parser.add_argument("--tasks", type=int, default=20, help="goal tasks, seeds 1000 ..")
-    parser.add_argument("--planners", default="semantic,cem,icem", help="comma-separated; random and oracle "
-                        "always run")
+    parser.add_argument("--planners", default="semantic,cem,icem",
+                        help="comma-separated: cem, icem, semantic, semantic-replan; random and oracle always run")
     parser.add_argument("--sequence-tasks", type=int, default=None,
                         help="run cem/icem on only the first N tasks (they cost far more per task)")
     parser.add_argument("--sequence-samples", type=int, default=None, help="cem/icem samples (default 200)")
     parser.add_argument("--max-steps", type=int, default=40)
+    parser.add_argument("--replan-after", default="lift",
+                        help="elements after which the planner 'semantic-replan' replans the target")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
     parser.add_argument("--optimiser-tasks", type=int, default=3)
     args = parser.parse_args()
@@ -139,7 +144,10 @@ def main() -> None:
             if (planner, seed) in done:
                 rows.append(done[(planner, seed)])
                 continue
-            row = run_task(env, model, planner, *tasks[seed], cfg)
+            name = planner.removesuffix("-replan")
+            replan = element_names(args.replan_after) if planner.endswith("-replan") else ()
+            planner_cfg = replace(cfg, planner=name, semantic=replace(cfg.semantic, replan_after=replan))
+            row = run_task(env, model, planner, *tasks[seed], planner_cfg)
             rows.append(row)
             log.write(json.dumps(row) + "\n")
             log.flush()

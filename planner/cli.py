@@ -9,6 +9,11 @@ from dataclasses import replace
 from planner.mpc import PLANNERS, MPCConfig
 
 
+def element_names(text: str) -> tuple[str, ...]:
+    """``--replan-after``'s comma-separated element names."""
+    return tuple(name.strip() for name in text.split(",") if name.strip())
+
+
 def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="run-visual-mpc", description="Visual MPC with VP-GO towards a goal image.")
     parser.add_argument("--goal", required=True, help="goal image (PNG, RGB); a goal.json beside it enables success")
@@ -19,6 +24,8 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=None,
                         help="candidates per iteration (cem/icem samples, semantic candidates)")
     parser.add_argument("--iterations", type=int, default=None, help="optimiser iterations per replanning")
+    parser.add_argument("--replan-after", default="", metavar="ELEMENTS",
+                        help="semantic: replan the target after these elements, e.g. lift (comma-separated)")
     parser.add_argument("--model-samples", type=int, default=1, help="model samples averaged per candidate")
     parser.add_argument("--cost", choices=("l2", "l1", "feature"), default="l2")
     parser.add_argument("--radius", type=float, default=0.04, help="success radius (m)")
@@ -35,10 +42,9 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
 
     cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples)
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
-    if changes:
-        semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
-        cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
-                      semantic=replace(cfg.semantic, **semantic))
+    semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
+    cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
+                  semantic=replace(cfg.semantic, **semantic, replan_after=element_names(args.replan_after)))
     try:
         result = run_visual_mpc(args.goal, args.out, cfg, args.checkpoint, args.seed, args.device, args.radius)
     except (GoalError, CheckpointError, ModelMismatch, ValueError) as error:

@@ -2,8 +2,9 @@
 
 ``cem`` and ``icem`` plan ``plan_actions`` actions, each repeated ``repeat`` steps (the
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
-executes all of its movements, then plans again while the budget allows and the
-observed cost keeps falling. ``random`` (a baseline) acts from the planners' initial
+executes its movements (replanning the rest after the elements named in the planner's
+``replan_after``), then plans again while the budget allows and the observed cost
+keeps falling. ``random`` (a baseline) acts from the planners' initial
 action distribution without a model.
 """
 
@@ -15,11 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from collect.hierarchy import SEMANTIC_ACTIONS
 from planner.cost import goal_cost
 from planner.goals import action_to_json, start_episode
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
 from planner.predictor import Imagination
-from planner.semantic import SemanticPlanner, SemanticPlannerConfig
+from planner.semantic import SemanticPlan, SemanticPlanner, SemanticPlannerConfig
 from sim.env import PandaHeapEnv
 
 PLANNERS = ("cem", "icem", "semantic", "random")
@@ -73,6 +75,10 @@ class VisualMPC:
                  device: str | torch.device = "cpu"):
         if cfg.planner not in PLANNERS:
             raise ValueError(f"--planner must be one of {PLANNERS}, got {cfg.planner!r}")
+        elements = SEMANTIC_ACTIONS[cfg.semantic.kind].element_names
+        if not set(cfg.semantic.replan_after) <= set(elements[:-1]):
+            raise ValueError(f"--replan-after must name elements of {cfg.semantic.kind} before its last, "
+                             f"{', '.join(elements[:-1])}; got {', '.join(cfg.semantic.replan_after)}")
         self.env, self.model, self.cfg = env, model, cfg
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
         self.imagination = Imagination(model, samples=cfg.samples, device=device) if model is not None else None
@@ -141,24 +147,41 @@ class VisualMPC:
     def _run_semantic(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
         planner = SemanticPlanner(self.imagination, self.cost, self.cfg.semantic)
         while True:
-            steps_left = self.cfg.max_steps - (len(trajectory.actions) - 1)
             result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng)
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
                 return
-            if len(result.movements) > steps_left:
+            before = trajectory.costs[-1]
+            if not self._execute_semantic(trajectory, planner, result, rng):
                 trajectory.stop_reason = "step budget used"
                 return
-            trajectory.plan_seconds.append(result.seconds)
-            trajectory.rollouts.append(result.rollouts)
-            trajectory.semantic_actions.append({**action_to_json(result.action), "predicted_cost": result.cost,
-                                                "costs_per_iteration": result.costs_per_iteration})
-            before = trajectory.costs[-1]
-            for movement, predicted in zip(result.movements, result.predicted):
-                self._act(trajectory, movement.action, _uint8(predicted))
             if trajectory.costs[-1] >= before:
                 trajectory.stop_reason = "observed cost stopped improving"
                 return
+
+    def _execute_semantic(self, trajectory: Trajectory, planner: SemanticPlanner, result: SemanticPlan,
+                          rng: np.random.Generator) -> bool:
+        """Execute one semantic action, replanning its rest after the elements named in
+        ``replan_after``; False (having stopped before a plan) when the step budget is short."""
+        names = result.action.kind.element_names
+        while True:
+            if len(result.movements) > self.cfg.max_steps - (len(trajectory.actions) - 1):
+                return False
+            trajectory.plan_seconds.append(result.seconds)
+            trajectory.rollouts.append(result.rollouts)
+            trajectory.semantic_actions.append({**action_to_json(result.action), "from_element": result.from_element,
+                                                "predicted_cost": result.cost,
+                                                "costs_per_iteration": result.costs_per_iteration})
+            pause = next((k for k in range(result.from_element, len(names) - 1)
+                          if names[k] in self.cfg.semantic.replan_after), None)
+            now = names[result.from_element: len(names) if pause is None else pause + 1]
+            for movement, predicted in zip(result.movements, result.predicted):
+                if movement.element not in now:
+                    break
+                self._act(trajectory, movement.action, _uint8(predicted))
+            if pause is None:
+                return True
+            result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng, result.action, pause + 1)
 
     def _run_random(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
         for _ in range(self.cfg.max_steps):

@@ -7,19 +7,24 @@ heuristic); the collection hierarchy decomposes it into elementary movements, an
 VP-GO predicts the whole sequence. The first iteration draws grasp points from the
 point cloud and targets from the workspace uniformly; later ones refit a Gaussian to
 the elites.
+
+Replanning part-way (``plan(..., committed=action, from_element=k)``) keeps what the
+executed elements committed to (grasp point, yaw, opening) and searches the target
+again, predicting only elements k.. from the frames observed so far: a shorter,
+better-predicted horizon for the drop.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
 from collect.grasp_sampler import SamplerConfig, grasp_at, heap_points
-from collect.hierarchy import SEMANTIC_ACTIONS, Movement, SemanticAction
+from collect.hierarchy import SEMANTIC_ACTIONS, Movement, SemanticAction, SemanticActionType
 from collect.policies import plan
 from planner.predictor import Imagination
 from sim.env import PandaHeapEnv
@@ -32,12 +37,14 @@ class SemanticPlannerConfig:
     elites: int = 6
     yaw_std: float = 0.3  # rad, first-iteration spread of the yaw offset
     kind: str = "grasp_and_move"
+    replan_after: tuple[str, ...] = ()  # element names after which the rest is replanned, e.g. ("lift",)
 
 
 @dataclass
 class SemanticPlan:
     action: SemanticAction
-    movements: list[Movement]
+    movements: list[Movement]  # of elements from_element.. of the action
+    from_element: int
     predicted: torch.Tensor  # (T, 3, H, W): the best candidate's first model sample
     cost: float
     rollouts: int
@@ -60,32 +67,53 @@ class SemanticPlanner:
                  cfg: SemanticPlannerConfig = SemanticPlannerConfig(), sampler: SamplerConfig = SamplerConfig()):
         self.imagination, self.cost, self.cfg, self.sampler = imagination, cost, cfg, sampler
 
+    def target(self, env: PandaHeapEnv, xy: np.ndarray) -> np.ndarray:
+        """The drop point (m) over ``xy``, clipped to the workspace."""
+        low, high = env.workspace_low[:2], env.workspace_high[:2]
+        return np.array([*np.clip(xy, low, high), env.config.scene.floor_z + self.sampler.drop_height])
+
     def candidate(self, env: PandaHeapEnv, points: np.ndarray, theta: np.ndarray) -> SemanticAction:
         """The semantic action of parameters ``theta`` (gx, gy, tx, ty, dyaw)."""
         surface = points[np.argmin(np.linalg.norm(points[:, :2] - theta[:2], axis=1))]
-        low, high = env.workspace_low[:2], env.workspace_high[:2]
-        target = np.array([*np.clip(theta[2:4], low, high), env.config.scene.floor_z + self.sampler.drop_height])
-        return grasp_at(env, points, surface, target, self.sampler, SEMANTIC_ACTIONS[self.cfg.kind],
-                        yaw_offset=float(theta[4]))
+        return grasp_at(env, points, surface, self.target(env, theta[2:4]), self.sampler,
+                        SEMANTIC_ACTIONS[self.cfg.kind], yaw_offset=float(theta[4]))
 
     def plan(self, env: PandaHeapEnv, frames: list[np.ndarray], past_actions: list[np.ndarray],
-             rng: np.random.Generator) -> SemanticPlan | None:
-        """The best semantic action from the current scene, or None when the heap looks empty."""
+             rng: np.random.Generator, committed: SemanticAction | None = None,
+             from_element: int = 0) -> SemanticPlan | None:
+        """The best semantic action from the current scene, or None when the heap looks empty.
+
+        With ``committed``, only its target is searched (the committed one stays a candidate)
+        and only elements ``from_element``.. are planned, from the current commanded pose.
+        """
         started = time.perf_counter()
         cfg = self.cfg
-        points = heap_points(env, self.sampler)
-        if len(points) == 0:
-            return None
         low, high = env.workspace_low[:2], env.workspace_high[:2]
-        thetas = np.column_stack([points[rng.integers(len(points), size=cfg.candidates), :2],
-                                  rng.uniform(low, high, (cfg.candidates, 2)),
-                                  rng.normal(0.0, cfg.yaw_std, cfg.candidates)])
+        if committed is None:
+            points = heap_points(env, self.sampler)
+            if len(points) == 0:
+                return None
+            thetas = np.column_stack([points[rng.integers(len(points), size=cfg.candidates), :2],
+                                      rng.uniform(low, high, (cfg.candidates, 2)),
+                                      rng.normal(0.0, cfg.yaw_std, cfg.candidates)])
+            kind = SEMANTIC_ACTIONS[cfg.kind]
+
+            def make(theta: np.ndarray) -> SemanticAction:
+                return self.candidate(env, points, theta)
+        else:
+            thetas = rng.uniform(low, high, (cfg.candidates, 2))
+            thetas[0] = committed.target_point[:2]
+            kind = committed.kind
+
+            def make(theta: np.ndarray) -> SemanticAction:
+                return replace(committed, target_point=self.target(env, theta))
+        remaining = SemanticActionType(kind.name, kind.elements[from_element:])
         best, rollouts, history = None, 0, []
         for iteration in range(cfg.iterations):
             if iteration:
-                thetas = mean + std * rng.standard_normal((cfg.candidates, 5))
-            actions = [self.candidate(env, points, theta) for theta in thetas]
-            movements = [plan(env, a) for a in actions]
+                thetas = mean + std * rng.standard_normal(thetas.shape)
+            actions = [make(theta) for theta in thetas]
+            movements = [plan(env, replace(a, kind=remaining)) for a in actions]
             predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements))
             costs = self.cost(predicted).numpy()
             rollouts += len(thetas)
@@ -94,8 +122,8 @@ class SemanticPlanner:
             mean, std = elites.mean(0), elites.std(0) + 1e-4
             i = order[0]
             if best is None or costs[i] < best.cost:
-                best = SemanticPlan(actions[i], movements[i], predicted[i, 0, : len(movements[i])], float(costs[i]),
-                                    0, 0.0, [])
+                best = SemanticPlan(actions[i], movements[i], from_element, predicted[i, 0, : len(movements[i])],
+                                    float(costs[i]), 0, 0.0, [])
             history.append(best.cost)
         best.rollouts, best.seconds, best.costs_per_iteration = rollouts, time.perf_counter() - started, history
         return best

@@ -157,6 +157,25 @@ def test_closed_loop_runs_write_all_outputs(goal_task, tiny_checkpoint, tmp_path
     assert isinstance(result["success"], bool) and (tmp_path / "sem" / "video.gif").is_file()
 
 
+def test_semantic_replanning_keeps_the_grasp_and_searches_only_the_rest(goal_task, tiny_checkpoint):
+    from vpgo.checkpoint import model_from_checkpoint
+
+    env = PandaHeapEnv()
+    cfg = MPCConfig(planner="semantic", semantic=SemanticPlannerConfig(iterations=1, candidates=3, elites=2,
+                                                                       replan_after=("lift",)))
+    trajectory = VisualMPC(env, model_from_checkpoint(tiny_checkpoint), iio.imread(goal_task[0]), cfg).run(1000)
+    first, again = trajectory.semantic_actions[:2]
+    assert (first["from_element"], again["from_element"]) == (0, GRASP_AND_MOVE.element_names.index("lift") + 1)
+    assert again["grasp_point"] == first["grasp_point"] and again["yaw"] == first["yaw"]
+    assert trajectory.rollouts[:2] == [3, 3] and len(trajectory.plan_seconds) >= 2
+    # The replanned rest is executed: the episode goes on to the drop, with a prediction for every step.
+    assert 25 <= len(trajectory.actions) - 1 <= 40 and all(p is not None for p in trajectory.predicted[2:])
+    with pytest.raises(ValueError, match="--replan-after must name elements of grasp_and_move"):
+        VisualMPC(env, None, iio.imread(goal_task[0]), replace(cfg, semantic=SemanticPlannerConfig(
+            replan_after=("drop",))))
+    env.close()
+
+
 def test_icem_and_random_planners_close_the_loop(goal_task, tiny_checkpoint):
     from vpgo.checkpoint import model_from_checkpoint
 

@@ -32,7 +32,7 @@ class Scale:
 
 SCALES = {
     "smoke": Scale(6, "tiny", 4, 2, 2, 3, 1),
-    "cpu": Scale(500, "small", 2000, 16, 20, 256, 2),
+    "cpu": Scale(500, "small", 2000, 16, 10, 256, 1),
     "paper": Scale(5000, "paper", 400_000, 16, 100, 256, 100),
 }
 
