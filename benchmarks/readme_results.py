@@ -3,7 +3,7 @@
     python benchmarks/readme_results.py [--check]
 
 Reads sim_throughput.json, train_throughput.json, collect_500_grasp_summary.json,
-evaluation/metrics.json and visual_mpc/summary.json, and replaces the text between
+evaluation/metrics.json, visual_mpc/summary.json and experiments/*/table.md, and replaces the text between
 the README's ``<!-- results:start -->`` and ``<!-- results:end -->`` markers. With
 --check it only reports whether the README is up to date.
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -72,6 +73,17 @@ def visual_mpc(r: dict) -> str:
     return "- **Visual MPC** (`benchmarks/visual_mpc.py`):\n\n" + text
 
 
+def experiments() -> list[str]:
+    """The experiment scripts' tables (docs/results/experiments/NAME/table.md), pictures relinked."""
+    parts = []
+    for table in sorted((RESULTS / "experiments").glob("*/table.md")):
+        title, body = table.read_text().strip().split("\n", 1)
+        folder = table.parent.relative_to(ROOT).as_posix()
+        body = re.sub(r"\]\(([^/):]+\.(?:png|gif))\)", rf"]({folder}/\1)", body.strip())
+        parts.append(f"- **{title.lstrip('# ')}** ({folder}/):\n\n{body}")
+    return parts
+
+
 def section() -> str:
     parts = []
     for name, render in (("sim_throughput.json", simulation), ("collect_500_grasp_summary.json", collection),
@@ -79,7 +91,7 @@ def section() -> str:
                          ("visual_mpc/summary.json", visual_mpc)):
         data = _load(name)
         parts.append(render(data) if data else f"- (no `docs/results/{name}` yet)")
-    return "\n".join(parts)
+    return "\n".join(parts + experiments())
 
 
 def main() -> None:

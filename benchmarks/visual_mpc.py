@@ -11,6 +11,8 @@ model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comp
 at equal final cost: both optimisers on the same first planning problem of each task
 at several sample budgets, reporting the predicted cost each reaches. The planner
 ``semantic-replan`` is ``semantic`` replanning the target after ``--replan-after``.
+An interrupted benchmark resumes: finished runs (OUT/results.jsonl) and budget
+comparisons (OUT/optimiser_budgets.jsonl) are read back, not repeated.
 """
 
 from __future__ import annotations
@@ -154,8 +156,16 @@ def main() -> None:
     budget_rows = []
     if args.optimiser_budgets:
         budgets = [int(b) for b in args.optimiser_budgets.split(",")]
-        for seed in seeds[: args.optimiser_tasks]:
-            budget_rows += optimiser_budgets(env, model, *tasks[seed], cfg, budgets)
+        budgets_path = out / "optimiser_budgets.jsonl"
+        measured = {}
+        if budgets_path.is_file():
+            measured = {r["seed"]: r for r in map(json.loads, budgets_path.read_text().splitlines())}
+        with open(budgets_path, "a") as log:
+            for seed in seeds[: args.optimiser_tasks]:
+                if seed not in measured or {r["samples"] for r in measured[seed]["rows"]} != set(budgets):
+                    measured[seed] = {"seed": seed, "rows": optimiser_budgets(env, model, *tasks[seed], cfg, budgets)}
+                    log.write(json.dumps(measured[seed]) + "\n")
+                budget_rows += measured[seed]["rows"]
     env.close()
 
     machine = describe_machine()
