@@ -33,6 +33,7 @@ import imageio.v3 as iio  # noqa: E402
 
 from machine import machine as describe_machine  # noqa: E402
 from planner.cli import element_names  # noqa: E402
+from planner.cost import COSTS  # noqa: E402
 from planner.goals import action_from_json, judge, make_goal, run_semantic_action, start_episode  # noqa: E402
 from planner.mpc import MPCConfig, VisualMPC  # noqa: E402
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem  # noqa: E402
@@ -118,6 +119,7 @@ def main() -> None:
                         help="run cem/icem on only the first N tasks (they cost far more per task)")
     parser.add_argument("--sequence-samples", type=int, default=None, help="cem/icem samples (default 200)")
     parser.add_argument("--max-steps", type=int, default=40)
+    parser.add_argument("--cost", choices=COSTS, default="l2", help="the planners' goal cost")
     parser.add_argument("--replan-after", default="lift",
                         help="elements after which the planner 'semantic-replan' replans the target")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
@@ -127,7 +129,7 @@ def main() -> None:
     out = Path(args.out)
     env = PandaHeapEnv()
     model, checkpoint = load_planning_model(args.checkpoint, "cpu", env.config.image_size)
-    cfg = MPCConfig(max_steps=args.max_steps)
+    cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost)
     if args.sequence_samples:
         cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),
                       icem=replace(cfg.icem, samples=args.sequence_samples))
