@@ -3,7 +3,7 @@
     python benchmarks/readme_results.py [--check]
 
 Reads sim_throughput.json, train_throughput.json, collect_500_grasp_summary.json,
-evaluation/metrics.json, visual_mpc/summary.json and experiments/*/table.md, and replaces the text between
+evaluation/metrics.json, visual_mpc/summary.json and experiments/*.md, and replaces the text between
 the README's ``<!-- results:start -->`` and ``<!-- results:end -->`` markers. With
 --check it only reports whether the README is up to date.
 """
@@ -74,13 +74,13 @@ def visual_mpc(r: dict) -> str:
 
 
 def experiments() -> list[str]:
-    """The experiment scripts' tables (docs/results/experiments/NAME/table.md), pictures relinked."""
+    """The experiment scripts' tables (docs/results/experiments/*.md), pictures relinked."""
     parts = []
-    for table in sorted((RESULTS / "experiments").glob("*/table.md")):
+    for table in sorted((RESULTS / "experiments").glob("*.md")):
         title, body = table.read_text().strip().split("\n", 1)
         folder = table.parent.relative_to(ROOT).as_posix()
         body = re.sub(r"\]\(([^/):]+\.(?:png|gif))\)", rf"]({folder}/\1)", body.strip())
-        parts.append(f"- **{title.lstrip('# ')}** ({folder}/):\n\n{body}")
+        parts.append(f"- **{title.lstrip('# ')}** (`{folder}/{table.name}`):\n\n{body}")
     return parts
 
 

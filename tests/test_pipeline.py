@@ -50,7 +50,7 @@ def test_experiment_a5_writes_its_table_at_smoke_scale(tmp_path):
     script = Path(__file__).resolve().parents[1] / "scripts" / "experiments" / "a5_finetuning.py"
     subprocess.run([sys.executable, str(script), "--scale", "smoke", "--out", str(tmp_path)], check=True,
                    capture_output=True)
-    table = (tmp_path / "table.md").read_text()
+    table = (tmp_path / "a5_finetuning.md").read_text()
     assert "| from scratch |" in table and "| pre-trained + fine-tuned |" in table and "a5_finetuning.py" in table
     assert (tmp_path / "predictions_scratch.png").is_file() and (tmp_path / "predictions_finetune.png").is_file()
     assert load_checkpoint(tmp_path / "finetune" / "final.pt")["train_config"]["init"].endswith("pretrain/final.pt")

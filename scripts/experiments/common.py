@@ -1,7 +1,9 @@
 """Shared by the experiment scripts: scales, data, train-then-evaluate, and the paper's tables.
 
 Every run is the commands a user types (collect-episodes, train-vpgo, evaluate-vpgo);
-finished runs are reused, so an interrupted experiment continues where it stopped.
+finished runs are reused, so an interrupted experiment continues where it stopped, and
+experiments sharing one OUT share their common runs (A4 and A5 train the same
+"scratch" model). Each writes OUT/<script name>.md.
 """
 
 from __future__ import annotations
@@ -101,5 +103,5 @@ def table(rows: dict[str, dict]) -> str:
 def write(args, title: str, body: str) -> None:
     command = shlex.join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
     text = f"# {title}\n\nMade by `python {command}` (scale {args.scale}).\n\n{body}\n"
-    (args.out / "table.md").write_text(text)
+    (args.out / f"{Path(sys.argv[0]).stem}.md").write_text(text)
     print(text)
