@@ -10,4 +10,5 @@ if __name__ == "__main__":
     checkpoint = args.checkpoint or train(args, "scratch", grasp)
     evaluate(args, "a4", checkpoint, grasp)
     report = (args.out / "a4" / "evaluation" / "report.md").read_text()
-    write(args, "A4: VP-GO per semantic-action stage", report.split("## Per stage (VP-GO)", 1)[1].split("##")[0])
+    stages = report.split("## Per stage (VP-GO)", 1)[1].split("##")[0].strip()
+    write(args, "A4: VP-GO per semantic-action stage", stages)
