@@ -44,13 +44,21 @@ def test_smoke_pipeline_end_to_end(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_experiment_a5_writes_its_table_at_smoke_scale(tmp_path):
+def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tmp_path):
     import subprocess
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "experiments" / "a5_finetuning.py"
-    subprocess.run([sys.executable, str(script), "--scale", "smoke", "--out", str(tmp_path)], check=True,
-                   capture_output=True)
+    scripts = Path(__file__).resolve().parents[1] / "scripts" / "experiments"
+
+    def experiment(name: str) -> str:
+        return subprocess.run([sys.executable, str(scripts / f"{name}.py"), "--scale", "smoke", "--out",
+                               str(tmp_path)], check=True, capture_output=True, text=True).stdout
+
+    experiment("a5_finetuning")
     table = (tmp_path / "a5_finetuning.md").read_text()
     assert "| from scratch |" in table and "| pre-trained + fine-tuned |" in table and "a5_finetuning.py" in table
     assert (tmp_path / "predictions_scratch.png").is_file() and (tmp_path / "predictions_finetune.png").is_file()
     assert load_checkpoint(tmp_path / "finetune" / "final.pt")["train_config"]["init"].endswith("pretrain/final.pt")
+    # A4 in the same folder reuses A5's from-scratch model and its evaluation: nothing runs again.
+    log = experiment("a4_phases")
+    assert "train-vpgo" not in log and "evaluate-vpgo" not in log and "| final goal |" in log
+    assert (tmp_path / "a4_phases.md").is_file()

@@ -1,10 +1,10 @@
 """A3: with and without the robot's state (end-effector pose and opening) as input."""
 
-from common import data, evaluate, parser, table, train, write
+from common import BASELINE, data, evaluate, parser, table, train, write
 
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()
     grasp = data(args, "grasp")
-    rows = {"actions": evaluate(args, "actions", train(args, "actions", grasp), grasp),
+    rows = {"actions": evaluate(args, BASELINE, train(args, BASELINE, grasp), grasp),
             "actions + state": evaluate(args, "state", train(args, "state", grasp, ["--use-state"]), grasp)}
     write(args, "A3: contribution of the robot's state", table(rows))

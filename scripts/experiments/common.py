@@ -2,8 +2,8 @@
 
 Every run is the commands a user types (collect-episodes, train-vpgo, evaluate-vpgo);
 finished runs are reused, so an interrupted experiment continues where it stopped, and
-experiments sharing one OUT share their common runs (A4 and A5 train the same
-"scratch" model). Each writes OUT/<script name>.md.
+experiments sharing one OUT share their common runs (all four use the BASELINE model).
+Each writes OUT/<script name>.md.
 """
 
 from __future__ import annotations
@@ -19,6 +19,9 @@ from pathlib import Path
 from vpgo.report import cell
 
 BIN = Path(sys.executable).parent
+# The default model (actions only, the config's own encoder, grasp data, the scale's steps):
+# A2's vgg19_conv4_4 row, A3's actions row, A4's model and A5's from-scratch row.
+BASELINE = "scratch"
 
 
 @dataclass(frozen=True)
