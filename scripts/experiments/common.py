@@ -18,6 +18,9 @@ from pathlib import Path
 
 from vpgo.report import cell
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from machine import machine  # noqa: E402
+
 BIN = Path(sys.executable).parent
 # The default model (actions only, the config's own encoder, grasp data, the scale's steps):
 # A2's vgg19_conv4_4 row, A3's actions row, A4's model and A5's from-scratch row.
@@ -105,6 +108,6 @@ def table(rows: dict[str, dict]) -> str:
 
 def write(args, title: str, body: str) -> None:
     command = shlex.join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
-    text = f"# {title}\n\nMade by `python {command}` (scale {args.scale}).\n\n{body}\n"
+    text = f"# {title}\n\nMade by `python {command}` (scale {args.scale}) on {machine()}.\n\n{body}\n"
     (args.out / f"{Path(sys.argv[0]).stem}.md").write_text(text)
     print(text)
