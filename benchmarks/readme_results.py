@@ -80,7 +80,7 @@ def experiments() -> list[str]:
         title, body = table.read_text().strip().split("\n", 1)
         folder = table.parent.relative_to(ROOT).as_posix()
         body = re.sub(r"\]\(([^/):]+\.(?:png|gif))\)", rf"]({folder}/\1)", body.strip())
-        parts.append(f"- **{title.lstrip('# ')}** (`{folder}/{table.name}`):\n\n{body}")
+        parts.append(f"\n- **{title.lstrip('# ')}** (`{folder}/{table.name}`):\n\n{body}")
     return parts
 
 
