@@ -32,12 +32,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import imageio.v3 as iio  # noqa: E402
 
 from machine import machine as describe_machine  # noqa: E402
-from planner.cli import element_names  # noqa: E402
 from planner.cost import COSTS  # noqa: E402
 from planner.goals import action_from_json, judge, make_goal, run_semantic_action, start_episode  # noqa: E402
 from planner.mpc import MPCConfig, VisualMPC  # noqa: E402
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem  # noqa: E402
 from planner.run import load_planning_model  # noqa: E402
+from planner.semantic import parse_element_names  # noqa: E402
 from sim.env import PandaHeapEnv  # noqa: E402
 
 
@@ -149,7 +149,7 @@ def main() -> None:
                 rows.append(done[(planner, seed)])
                 continue
             name = planner.removesuffix("-replan")
-            replan = element_names(args.replan_after) if planner.endswith("-replan") else ()
+            replan = parse_element_names(args.replan_after) if planner.endswith("-replan") else ()
             planner_cfg = replace(cfg, planner=name, semantic=replace(cfg.semantic, replan_after=replan))
             row = run_task(env, model, planner, *tasks[seed], planner_cfg)
             rows.append(row)

@@ -7,11 +7,7 @@ import sys
 from dataclasses import replace
 
 from planner.mpc import PLANNERS, MPCConfig
-
-
-def element_names(text: str) -> tuple[str, ...]:
-    """``--replan-after``'s comma-separated element names."""
-    return tuple(name.strip() for name in text.split(",") if name.strip())
+from planner.semantic import parse_element_names
 
 
 def run_visual_mpc_main(argv: list[str] | None = None) -> None:
@@ -44,7 +40,7 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
-                  semantic=replace(cfg.semantic, **semantic, replan_after=element_names(args.replan_after)))
+                  semantic=replace(cfg.semantic, **semantic, replan_after=parse_element_names(args.replan_after)))
     try:
         result = run_visual_mpc(args.goal, args.out, cfg, args.checkpoint, args.seed, args.device, args.radius)
     except (GoalError, CheckpointError, ModelMismatch, ValueError) as error:

@@ -52,6 +52,11 @@ class SemanticPlan:
     costs_per_iteration: list[float]
 
 
+def parse_element_names(text: str) -> tuple[str, ...]:
+    """``--replan-after``'s comma-separated element names."""
+    return tuple(name.strip() for name in text.split(",") if name.strip())
+
+
 def movement_batch(movements: list[list[Movement]]) -> np.ndarray:
     """(N, T, 5) actions, shorter sequences padded with still steps holding their last gripper command."""
     length = max(len(m) for m in movements)

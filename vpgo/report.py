@@ -87,7 +87,7 @@ def _to_uint8(frames) -> np.ndarray:
     return (frames.clamp(0, 1).permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
 
 
-def _grid(out: Path, grid: list[dict], best: list[int], context: int) -> list[str]:
+def _grid(out: Path, grid: list[dict], best: list[int] | None, context: int) -> list[str]:
     """Rows per sequence: ground truth, best-PSNR sample, a random sample (sample 0)."""
     if not grid:
         return []
@@ -95,7 +95,8 @@ def _grid(out: Path, grid: list[dict], best: list[int], context: int) -> list[st
     for seq in grid:
         truth = _to_uint8(seq["truth"])
         pad = truth[:context]
-        for frames in (truth, np.concatenate([pad, _to_uint8(seq["samples"][best[seq["index"]]])]),
+        chosen = best[seq["index"]] if best is not None else 0
+        for frames in (truth, np.concatenate([pad, _to_uint8(seq["samples"][chosen])]),
                        np.concatenate([pad, _to_uint8(seq["samples"][0])])):
             rows.append(frames)
     width = len(rows[0])
@@ -110,8 +111,7 @@ def write_report(out: Path, report: dict, grid: list[dict]) -> None:
     protocol, results = report["protocol"], report["results"]
     metrics = [m for m in protocol["config"]["metrics"] if m not in protocol["unavailable"]]
     pictures = _plots(out, results, metrics)
-    best = results["model"]["psnr"]["best_sample_index"] if "psnr" in metrics else \
-        [0] * (max((g["index"] for g in grid), default=0) + 1)
+    best = results["model"]["psnr"]["best_sample_index"] if "psnr" in metrics else None
     pictures += _grid(out, grid, best, protocol["context"])
     lines = [f"# VP-GO evaluation: `{protocol['checkpoint']}`", "",
              f"{protocol['sequences']} sequences ({protocol['episodes']} episodes, split `{protocol['split']}`) x "
