@@ -94,10 +94,14 @@ def test_tiny_overfits_a_handful_of_sequences(episode_dir, tmp_path):
 
 def test_resume_continues_exactly(episode_dir, tmp_path):
     train(run_config(episode_dir, tmp_path / "straight"))
-    train(run_config(episode_dir, tmp_path / "resumed", steps=3))
+    train(run_config(episode_dir, tmp_path / "resumed", steps=2))
+    train(run_config(episode_dir, tmp_path / "resumed", steps=3))  # a fresh run in the same --out starts anew
+    with open(tmp_path / "resumed" / "metrics.jsonl", "a") as log:  # as if killed after logging past its checkpoint
+        log.write(json.dumps({"step": 4, "loss": -1.0}) + "\n")
     train(run_config(episode_dir, tmp_path / "resumed", steps=6, resume=True))
     straight, resumed = losses(tmp_path / "straight"), losses(tmp_path / "resumed")
-    assert len(resumed) == 6
+    steps = [json.loads(line)["step"] for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3, 4, 5, 6]
     # Same batches, weights, optimiser moments and z noise: equal up to float reassociation.
     assert resumed[3:] == pytest.approx(straight[3:], rel=1e-4)
     assert resumed[:3] == pytest.approx(straight[:3], rel=1e-4)

@@ -17,6 +17,7 @@ import signal
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TextIO
 
 import torch
 import torch.distributed as dist
@@ -72,6 +73,17 @@ class TrainConfig:
 
 class TrainingDiverged(RuntimeError):
     """The loss became NaN or infinite; the last good checkpoint was kept."""
+
+
+def open_metrics_log(path: Path, step: int) -> TextIO:
+    """Open the metrics log for appending after ``step``: a fresh run (step 0) starts an empty log,
+    a resumed one drops the lines logged after its checkpoint, so no step appears twice."""
+    kept = [line for line in (path.read_text().splitlines() if path.exists() else [])
+            if json.loads(line)["step"] <= step]
+    partial = path.with_suffix(".jsonl.partial")
+    partial.write_text("".join(line + "\n" for line in kept))
+    partial.replace(path)
+    return open(path, "a")
 
 
 def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig) -> dict[str, torch.Tensor]:
@@ -193,7 +205,7 @@ def train(cfg: TrainConfig) -> dict:
                          "train_windows": len(train_set)}})
 
     val_loader = DataLoader(val_set, batch_size=cfg.batch_size, shuffle=False, num_workers=cfg.workers)
-    log = open(out / "metrics.jsonl", "a") if main else None
+    log = open_metrics_log(out / "metrics.jsonl", step) if main else None
     bar = tqdm(total=cfg.steps, initial=step, disable=not (main and cfg.progress), unit="step", desc="train")
     metrics: dict = {}
     start_time, start_step = time.perf_counter(), step
