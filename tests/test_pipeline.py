@@ -55,7 +55,8 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
 
     experiment("a5_finetuning")
     table = (tmp_path / "a5_finetuning.md").read_text()
-    assert "| from scratch |" in table and "| pre-trained + fine-tuned |" in table and "a5_finetuning.py" in table
+    assert "PSNR (dB) from scratch | PSNR (dB) fine-tuned" in table and "a5_finetuning.py" in table
+    assert all(f"| {stage} | " in table for stage in ("approaching", "grasping", "moving", "average", "final goal"))
     assert (tmp_path / "predictions_scratch.png").is_file() and (tmp_path / "predictions_finetune.png").is_file()
     assert load_checkpoint(tmp_path / "finetune" / "final.pt")["train_config"]["init"].endswith("pretrain/final.pt")
     # A4 in the same folder reuses A5's from-scratch model and its evaluation: nothing runs again.

@@ -38,19 +38,47 @@ def overall_table(results: dict, metrics: list[str]) -> str:
     return "\n".join(rows)
 
 
+STAGES = ("approaching", "grasping", "moving", "average", "final goal")
+
+
+def stage_entry(entry: dict, metric: str, stage: str) -> dict | None:
+    """One metric's {best, average} over a stage's frames, all frames ("average") or the last ("final goal")."""
+    found = entry.get(metric)
+    if found is None:
+        return None
+    if stage == "average":
+        return found
+    return found.get("final_goal") if stage == "final goal" else found.get("phases", {}).get(stage)
+
+
 def phase_table(results: dict, metrics: list[str], variant: str) -> str:
     """Table A4/5's layout: stages as rows, best and average of N per metric."""
     frame = [m for m in metrics if m != "fvd"]
-    entry = results[variant]
     rows = ["| stage | " + " | ".join(f"{TITLES[m]} best | {TITLES[m]} average" for m in frame) + " |",
             "|---" * (1 + 2 * len(frame)) + "|"]
-    stages = [(p, lambda m, p=p: entry[m].get("phases", {}).get(p)) for p in ("approaching", "grasping", "moving")]
-    stages += [("average", lambda m: entry[m]), ("final goal", lambda m: entry[m]["final_goal"])]
-    for stage, get in stages:
+    for stage in STAGES:
         cells = []
         for m in frame:
-            found = get(m)
+            found = stage_entry(results[variant], m, stage)
             cells.append(f"{cell(found['best'], m)} | {cell(found['average'], m)}" if found else "- | -")
+        rows.append(f"| {stage} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def stage_comparison_table(models: dict[str, dict], metrics: tuple[str, ...] = ("psnr", "ssim", "lpips", "fvd")) -> str:
+    """Table A4/5 itself: stages as rows, the models side by side per metric, average of N scores;
+    FVD is one number per model, over whole clips, so it sits in the "average" row."""
+    rows = ["| stage | " + " | ".join(f"{TITLES[m]} {name}" for m in metrics for name in models) + " |",
+            "|---" * (1 + len(metrics) * len(models)) + "|"]
+    for stage in STAGES:
+        cells = []
+        for m in metrics:
+            for entry in models.values():
+                if m == "fvd":
+                    cells.append(cell(entry.get("fvd"), m) if stage == "average" else "")
+                else:
+                    found = stage_entry(entry, m, stage)
+                    cells.append(cell(found and found["average"], m))
         rows.append(f"| {stage} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 

@@ -3,7 +3,9 @@ files via --random-data) and fine-tuned on grasp data, with the same fine-tuning
 
 import shutil
 
-from common import BASELINE, data, evaluate, parser, table, train, write
+from common import BASELINE, data, evaluate, parser, train, write
+
+from vpgo.report import stage_comparison_table
 
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()
@@ -11,9 +13,10 @@ if __name__ == "__main__":
     scratch = train(args, BASELINE, grasp)
     pretrained = train(args, "pretrain", random)
     finetuned = train(args, "finetune", grasp, ["--init", str(pretrained)])
-    rows = {"from scratch": evaluate(args, BASELINE, scratch, grasp),
-            "pre-trained + fine-tuned": evaluate(args, "finetune", finetuned, grasp)}
-    for name in (BASELINE, "finetune"):  # the qualitative comparison pictures, side by side
+    models = {"from scratch": evaluate(args, BASELINE, scratch, grasp)["results"]["model"],
+              "fine-tuned": evaluate(args, "finetune", finetuned, grasp)["results"]["model"]}
+    for name in (BASELINE, "finetune"):  # the qualitative comparison (the paper's Fig. A5)
         shutil.copy(args.out / name / "evaluation" / "predictions.png", args.out / f"predictions_{name}.png")
-    write(args, "A5: fine-tuning vs from scratch", table(rows) + f"\n\n![scratch](predictions_{BASELINE}.png) "
-          "![fine-tuned](predictions_finetune.png)")
+    write(args, "A5: fine-tuning vs from scratch, per stage (average of N)", stage_comparison_table(models) +
+          f"\n\nFrom scratch:\n\n![scratch](predictions_{BASELINE}.png)\n\n"
+          "Pre-trained on random exploration, fine-tuned:\n\n![fine-tuned](predictions_finetune.png)")
