@@ -129,7 +129,7 @@ def read_goal_image(path: str | Path, image_size: tuple[int, int]) -> np.ndarray
     if not path.is_file():
         raise GoalError(f"--goal {path}: no such file")
     try:
-        image = np.asarray(iio.imread(path))
+        image = np.asarray(iio.imread(path, plugin="pillow"))  # an image file; no probing of other formats
     except Exception as error:
         raise GoalError(f"--goal {path}: not a readable image ({type(error).__name__})") from None
     if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
