@@ -96,8 +96,8 @@ def test_resume_continues_exactly(episode_dir, tmp_path):
     train(run_config(episode_dir, tmp_path / "straight"))
     train(run_config(episode_dir, tmp_path / "resumed", steps=2))
     train(run_config(episode_dir, tmp_path / "resumed", steps=3))  # a fresh run in the same --out starts anew
-    with open(tmp_path / "resumed" / "metrics.jsonl", "a") as log:  # as if killed after logging past its checkpoint
-        log.write(json.dumps({"step": 4, "loss": -1.0}) + "\n")
+    with open(tmp_path / "resumed" / "metrics.jsonl", "a") as log:  # killed past its checkpoint, mid-line
+        log.write(json.dumps({"step": 4, "loss": -1.0}) + "\n" + '{"step": 5, "lo')
     train(run_config(episode_dir, tmp_path / "resumed", steps=6, resume=True))
     straight, resumed = losses(tmp_path / "straight"), losses(tmp_path / "resumed")
     steps = [json.loads(line)["step"] for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]

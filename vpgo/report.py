@@ -65,7 +65,7 @@ def phase_table(results: dict, metrics: list[str], variant: str) -> str:
     return "\n".join(rows)
 
 
-def stage_comparison_table(models: dict[str, dict], metrics: tuple[str, ...] = ("psnr", "ssim", "lpips", "fvd")) -> str:
+def stage_comparison_table(models: dict[str, dict], metrics: tuple[str, ...] = tuple(TITLES)) -> str:
     """Table A4/5 itself: stages as rows, the models side by side per metric, average of N scores;
     FVD is one number per model, over whole clips, so it sits in the "average" row."""
     rows = ["| stage | " + " | ".join(f"{TITLES[m]} {name}" for m in metrics for name in models) + " |",

@@ -78,8 +78,13 @@ class TrainingDiverged(RuntimeError):
 def open_metrics_log(path: Path, step: int) -> TextIO:
     """Open the metrics log for appending after ``step``: a fresh run (step 0) starts an empty log,
     a resumed one drops the lines logged after its checkpoint, so no step appears twice."""
-    kept = [line for line in (path.read_text().splitlines() if path.exists() else [])
-            if json.loads(line)["step"] <= step]
+    kept = []
+    for line in path.read_text().splitlines() if path.exists() else []:
+        try:
+            if json.loads(line)["step"] <= step:
+                kept.append(line)
+        except json.JSONDecodeError:  # the last line of a run killed while writing it
+            break
     partial = path.with_suffix(".jsonl.partial")
     partial.write_text("".join(line + "\n" for line in kept))
     partial.replace(path)
