@@ -26,6 +26,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from collect.dataset import EpisodeDataset
+from collect.files import atomic_write
 from vpgo.checkpoint import check_same_config, load_checkpoint, save_checkpoint
 from vpgo.metrics import psnr
 from vpgo.model import CONFIGS, VPGO, VPGOConfig
@@ -85,9 +86,8 @@ def open_metrics_log(path: Path, step: int) -> TextIO:
                 kept.append(line)
         except json.JSONDecodeError:  # the last line of a run killed while writing it
             break
-    partial = path.with_suffix(".jsonl.partial")
-    partial.write_text("".join(line + "\n" for line in kept))
-    partial.replace(path)
+    with atomic_write(path) as tmp:
+        tmp.write_text("".join(line + "\n" for line in kept))
     return open(path, "a")
 
 
