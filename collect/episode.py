@@ -7,13 +7,15 @@ from dataclasses import dataclass, field
 import dm_env
 import numpy as np
 
-from collect.hierarchy import SEMANTIC_ACTIONS
+from collect.hierarchy import SEMANTIC_ACTIONS, STILL_ELEMENT
 from sim.env import PandaHeapEnv
 
 RANDOM_ELEMENT = "random"
 # Global label vocabulary: element_index in files indexes this tuple (-1: unlabelled).
-ELEMENT_VOCABULARY = tuple(dict.fromkeys(
-    [name for kind in SEMANTIC_ACTIONS.values() for name in kind.element_names] + [RANDOM_ELEMENT]))
+# New names go at the end, so that older files keep their indices.
+ELEMENT_VOCABULARY = ("approach", "grasp", "lift", "move", "drop", "hold", RANDOM_ELEMENT, STILL_ELEMENT,
+                      "retreat", "rest")
+assert {n for kind in SEMANTIC_ACTIONS.values() for n in kind.element_names} <= set(ELEMENT_VOCABULARY)
 
 
 @dataclass
@@ -43,6 +45,7 @@ class Episode:
     movement_index: np.ndarray  # (T - 1,) int, step within its element
     object_names: list[str]
     object_positions: np.ndarray  # (T, n_objects, 3)
+    segmentation: np.ndarray  # (T, H, W) uint8: k + 1 where object_names[k] is seen, 0 elsewhere
     camera_intrinsics: np.ndarray  # (3, 3) for the stored image size
     camera_extrinsics: np.ndarray  # (4, 4) camera-to-world
     seed: int
@@ -68,7 +71,7 @@ class EpisodeRecorder:
 
     def _add_frame(self, step: dm_env.TimeStep) -> None:
         positions = np.array([s.position for s in self.env.object_states()]).reshape(-1, 3)
-        self.frames.append({**step.observation, "objects": positions})
+        self.frames.append({**step.observation, "objects": positions, "segmentation": self.env.segmentation()})
 
     def step(self, action: np.ndarray, semantic_index: int, element: str, movement_index: int) -> dm_env.TimeStep:
         step = self.env.step(action)
@@ -89,5 +92,5 @@ class EpisodeRecorder:
             rgb=stack("rgb"), depth=stack("depth"), states=stack("ee_state"), joint_pos=stack("joint_pos"),
             actions=np.array(self.actions).reshape(-1, 5), semantic_index=labels[:, 0],
             element_index=labels[:, 1], movement_index=labels[:, 2], object_names=self.object_names,
-            object_positions=stack("objects"), camera_intrinsics=env.camera_intrinsics(h, w).matrix(),
+            object_positions=stack("objects"), segmentation=stack("segmentation"), camera_intrinsics=env.camera_intrinsics(h, w).matrix(),
             camera_extrinsics=extrinsics, seed=self.seed, policy=self.policy, grasps=self.grasps)

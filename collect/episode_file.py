@@ -62,6 +62,7 @@ def _write(f: h5py.File, ep: Episode, encoding: str) -> None:
     compress = {"compression": "gzip", "shuffle": True}
     env.create_dataset("state", data=ep.states)
     env.create_dataset("cam0_depth", data=ep.depth.astype(np.float32), **compress)
+    env.create_dataset("cam0_segmentation", data=ep.segmentation.astype(np.uint8), **compress)
     env.create_dataset("joint_pos", data=ep.joint_pos)
     env.create_dataset("cam0_intrinsics", data=ep.camera_intrinsics)
     env.create_dataset("cam0_extrinsics", data=ep.camera_extrinsics)
@@ -133,6 +134,13 @@ def read_frames(f: h5py.File, path: str | Path, start: int, stop: int) -> np.nda
     return np.stack(out)
 
 
+def read_segmentation(f: h5py.File, path: str | Path, start: int, stop: int) -> np.ndarray:
+    """Object masks [start, stop) as (n, H, W) uint8: k + 1 where ``misc`` object ``k`` is seen."""
+    if "env/cam0_segmentation" not in f:
+        raise EpisodeFileError(path, "no env/cam0_segmentation (files collected before object masks were recorded: collect again)")
+    return f["env/cam0_segmentation"][start:stop]
+
+
 def decode_mp4(data: bytes, path: str | Path) -> np.ndarray:
     """All frames of an mp4 byte string as (T, H, W, 3) RGB uint8 (OpenCV's FFmpeg)."""
     with tempfile.NamedTemporaryFile(suffix=".mp4") as tmp:
@@ -178,6 +186,7 @@ def read_episode(path: str | Path) -> Episode:
             semantic_index=f["policy/semantic_index"][: n - 1], element_index=f["policy/element_index"][: n - 1],
             movement_index=f["policy/movement_index"][: n - 1],
             object_names=[str(s) for s in f["misc"].attrs["object_names"]],
-            object_positions=f["misc/object_positions"][:n], camera_intrinsics=f["env/cam0_intrinsics"][:],
+            object_positions=f["misc/object_positions"][:n], segmentation=read_segmentation(f, path, 0, n),
+            camera_intrinsics=f["env/cam0_intrinsics"][:],
             camera_extrinsics=f["env/cam0_extrinsics"][:], seed=int(f["metadata"].attrs["seed"]),
             policy=str(f["metadata"].attrs["policy"]), grasps=grasps)

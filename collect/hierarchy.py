@@ -6,6 +6,12 @@ in equal displacement steps (the elementary movements, bounded by the
 environment's per-step limits), then optionally dwells in place, for example to
 close the gripper. New semantic actions are new tables, not new code.
 Points are world-frame (m), yaw in rad.
+
+Episodes are shaped for planning: they open with :data:`STILL_STEPS` still steps
+(the planner's second context frame), and every grasp-and-move ends by bringing the
+arm back to the pose it started from ("retreat", clear of the box) and waiting
+until the heap is at rest ("rest": at least its dwell, then while any object moves
+faster than :data:`REST_SPEED`, at most :data:`MAX_REST_EXTENSION` more steps).
 """
 
 from __future__ import annotations
@@ -17,6 +23,11 @@ import numpy as np
 from sim.scripted import actions_to, gripper_command
 
 OPEN, CLOSED, PRESHAPE = "open", "closed", "preshape"
+STILL_ELEMENT = "still"
+STILL_STEPS = 1
+STILL_ACTION = (0.0, 0.0, 0.0, 0.0, -1.0)  # open gripper, no motion
+REST_SPEED = 0.01  # m/s: the heap is at rest when no object centre moves faster
+MAX_REST_EXTENSION = 15  # still steps a "rest" element may add to its dwell while the heap moves
 
 
 @dataclass(frozen=True)
@@ -24,8 +35,10 @@ class Element:
     """One action element: ``movements`` equal steps to the waypoint, then ``dwell`` still steps.
 
     The waypoint is the action's ``anchor`` point ("grasp" or "target") at ``height``:
-    "at" the point itself or "above" it by the approach height. ``gripper`` is held
-    during the motion and ``dwell_gripper`` (default: the same) during the dwell.
+    "at" the point itself or "above" it by the approach height; anchor "start" is the
+    pose (with its yaw) the action started from. ``gripper`` is held during the motion
+    and ``dwell_gripper`` (default: the same) during the dwell. ``until_rest``: the
+    executor extends the dwell while the heap still moves.
     """
 
     name: str
@@ -35,6 +48,7 @@ class Element:
     movements: int
     dwell: int = 0
     dwell_gripper: str | None = None
+    until_rest: bool = False
 
 
 @dataclass(frozen=True)
@@ -47,13 +61,16 @@ class SemanticActionType:
         return tuple(e.name for e in self.elements)
 
 
-# The paper's "grasp and move": about 30 frames with the default movement counts.
+# The paper's "grasp and move" (about 30 frames with the default movement counts), then
+# back to the start pose and still until the heap rests: about 45 frames.
 GRASP_AND_MOVE = SemanticActionType("grasp_and_move", (
     Element("approach", "grasp", "above", PRESHAPE, movements=7),
     Element("grasp", "grasp", "at", PRESHAPE, movements=5, dwell=3, dwell_gripper=CLOSED),
     Element("lift", "grasp", "above", CLOSED, movements=5),
     Element("move", "target", "above", CLOSED, movements=6),
     Element("drop", "target", "above", OPEN, movements=0, dwell=4),
+    Element("retreat", "start", "at", OPEN, movements=6),
+    Element("rest", "start", "at", OPEN, movements=0, dwell=3, until_rest=True),
 ))
 
 # Grasp, lift and hold still (10 steps = 1 s): used to test that grasps hold.
@@ -88,6 +105,12 @@ class Movement:
     element_index: int  # index into the action type's elements
     element: str
     movement_index: int  # step number within the element
+    until_rest: bool = False  # of an element the executor extends while the heap moves
+
+
+def still_movements() -> list[Movement]:
+    """The still steps every episode starts with (no semantic action)."""
+    return [Movement(np.array(STILL_ACTION), -1, -1, STILL_ELEMENT, k) for k in range(STILL_STEPS)]
 
 
 def _gripper_value(mode: str, opening: float, max_opening: float) -> float:
@@ -103,13 +126,15 @@ def decompose(action: SemanticAction, start: np.ndarray, low: np.ndarray, high: 
     its nominal ``movements`` when the per-step bounds need it. Returns the movements
     and the commanded pose they end at.
     """
-    anchors = {"grasp": np.asarray(action.grasp_point, float), "target": np.asarray(action.target_point, float)}
-    pose = np.asarray(start, dtype=float).copy()
+    start = np.asarray(start, dtype=float)
+    anchors = {"grasp": (*action.grasp_point, action.yaw), "target": (*action.target_point, action.yaw),
+               "start": start}
+    pose = start.copy()
     movements: list[Movement] = []
     for index, element in enumerate(action.kind.elements):
-        point = anchors[element.anchor]
+        x, y, z, yaw = anchors[element.anchor]
         lift = action.approach_height if element.height == "above" else 0.0
-        goal = np.clip([point[0], point[1], point[2] + lift, action.yaw], low, high)
+        goal = np.clip([x, y, z + lift, yaw], low, high)
         gripper = _gripper_value(element.gripper, action.opening, max_opening)
         steps = []
         if element.movements > 0:
@@ -118,7 +143,8 @@ def decompose(action: SemanticAction, start: np.ndarray, low: np.ndarray, high: 
             steps = [np.append((goal - pose) / n, gripper) for _ in range(n)]
         dwell_gripper = _gripper_value(element.dwell_gripper or element.gripper, action.opening, max_opening)
         steps += [np.array([0.0, 0.0, 0.0, 0.0, dwell_gripper]) for _ in range(element.dwell)]
-        movements += [Movement(step, semantic_index, index, element.name, k) for k, step in enumerate(steps)]
+        movements += [Movement(step, semantic_index, index, element.name, k, element.until_rest)
+                      for k, step in enumerate(steps)]
         if element.movements > 0:
             pose = goal
     return movements, pose

@@ -8,7 +8,10 @@ import numpy as np
 
 from collect.episode import RANDOM_ELEMENT, Episode, EpisodeRecorder, GraspRecord
 from collect.grasp_sampler import SamplerConfig, object_at, sample_grasp
-from collect.hierarchy import CLOSED, SemanticAction, decompose
+from collections.abc import Callable
+
+from collect.hierarchy import (CLOSED, MAX_REST_EXTENSION, REST_SPEED, Movement, SemanticAction,
+                               decompose, still_movements)
 from sim.env import PandaHeapEnv
 
 LIFT_SUCCESS = 0.05  # an object counts as lifted this much above where it was (m)
@@ -34,6 +37,35 @@ def plan(env: PandaHeapEnv, action: SemanticAction, semantic_index: int = 0):
     return movements
 
 
+def _object_centres(env: PandaHeapEnv) -> np.ndarray:
+    return np.array([s.position for s in env.object_states()]).reshape(-1, 3)
+
+
+def perform(env: PandaHeapEnv, movements: list[Movement], step: Callable[[Movement], object]) -> list[Movement]:
+    """Execute ``movements`` through ``step``; a last element marked ``until_rest`` goes on with
+    still steps while an object moves faster than ``REST_SPEED`` (at most ``MAX_REST_EXTENSION``).
+    Returns the movements executed."""
+    done, before = [], None
+    for movement in movements:
+        if movement.until_rest:
+            before = _object_centres(env)  # where the heap was before this step
+        step(movement)
+        done.append(movement)
+    if not movements or not movements[-1].until_rest:
+        return done
+    last, period = movements[-1], env.config.control_period
+    for _ in range(MAX_REST_EXTENSION):
+        now = _object_centres(env)
+        if not len(now) or np.linalg.norm(now - before, axis=1).max() / period < REST_SPEED:
+            break
+        before = now
+        extra = Movement(np.append(np.zeros(4), last.action[4]), last.semantic_index, last.element_index,
+                         last.element, done[-1].movement_index + 1, until_rest=True)
+        step(extra)
+        done.append(extra)
+    return done
+
+
 def execute(recorder: EpisodeRecorder, action: SemanticAction, semantic_index: int,
             sampler: SamplerConfig) -> GraspRecord:
     """Run one semantic action and judge its grasp at the end of its last closed-gripper element."""
@@ -45,24 +77,37 @@ def execute(recorder: EpisodeRecorder, action: SemanticAction, semantic_index: i
     closed = [i for i, e in enumerate(action.kind.elements) if e.gripper == CLOSED]
     judge_after = max(i for i, m in enumerate(movements) if m.element_index == closed[-1])
     lifted, success = 0.0, False
-    for i, movement in enumerate(movements):
+    first = len(recorder.actions)
+
+    def step(movement: Movement) -> None:
+        nonlocal lifted, success
         recorder.step(movement.action, movement.semantic_index, movement.element, movement.movement_index)
-        if i == judge_after and target_object is not None:
+        if len(recorder.actions) - first == judge_after + 1 and target_object is not None:
             state = next(s for s in env.object_states() if s.name == target_object)
             lifted = float(state.position[2] - heights[target_object])
             near_tcp = np.linalg.norm(state.position[:2] - env.ee_state()[:2]) < CARRY_RADIUS
             success = bool(lifted >= LIFT_SUCCESS and near_tcp)
+
+    perform(env, movements, step)
     record = GraspRecord(action.grasp_point, action.yaw, action.target_point, action.opening,
                          target_object or "", lifted, success)
     recorder.grasps.append(record)
     return record
 
 
+def start_recording(env: PandaHeapEnv, seed: int, policy: str) -> EpisodeRecorder:
+    """Reset to ``seed``'s heap and record the still start steps (the planner's context)."""
+    recorder = EpisodeRecorder(env, env.reset(seed=seed), seed, policy)
+    for movement in still_movements():
+        recorder.step(movement.action, movement.semantic_index, movement.element, movement.movement_index)
+    return recorder
+
+
 def grasp_episode(env: PandaHeapEnv, seed: int, actions_per_episode: int = 1,
                   sampler: SamplerConfig = SamplerConfig()) -> Episode:
     """Semantic grasp-and-move actions from grasp points sampled on the heap's point cloud."""
     rng = np.random.default_rng(seed)
-    recorder = EpisodeRecorder(env, env.reset(seed=seed), seed, "grasp")
+    recorder = start_recording(env, seed, "grasp")
     for k in range(actions_per_episode):
         action = sample_grasp(env, rng, sampler)
         if action is None:
@@ -74,7 +119,7 @@ def grasp_episode(env: PandaHeapEnv, seed: int, actions_per_episode: int = 1,
 def random_episode(env: PandaHeapEnv, seed: int, cfg: RandomPolicyConfig = RandomPolicyConfig()) -> Episode:
     """Autonomous random exploration as in RoboNet, labelled with the element "random"."""
     rng = np.random.default_rng(seed)
-    recorder = EpisodeRecorder(env, env.reset(seed=seed), seed, "random")
+    recorder = start_recording(env, seed, "random")
     floor = env.config.scene.floor_z
     gripper = -1.0
     for t in range(cfg.steps):

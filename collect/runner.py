@@ -149,9 +149,11 @@ def collect(cfg: CollectConfig, progress: bool = True) -> dict:
 
 
 def summarise(out: Path, indices: list[int]) -> dict:
-    """Counts read back from the episode files themselves (so resumed runs count whole)."""
+    """Counts read back from the episode files themselves (so resumed runs count whole), and how
+    much of the image the grasped objects cover (their mean mask area over the episode)."""
     episodes = frames = grasps = successes = 0
     per_element: Counter[str] = Counter()
+    areas: list[float] = []
     for i in indices:
         path = episode_path(out, i)
         if not path.exists():
@@ -161,10 +163,19 @@ def summarise(out: Path, indices: list[int]) -> dict:
             labels = f["policy/element_index"][:]
             success = f["misc/grasps/success"][:]
             frames += f["env/state"].shape[0]
+            objects = [str(n) for n in f["misc"].attrs["object_names"]]
+            grasped = [str(n) for n in f["misc/grasps"].attrs["object"] if n]
+            if grasped and "env/cam0_segmentation" in f:
+                masks = f["env/cam0_segmentation"][:]
+                areas.append(float((masks == objects.index(grasped[0]) + 1).mean()))
         episodes += 1
         per_element.update(names[j] for j in labels)
         grasps += len(success)
         successes += int(success.sum())
     return {"episodes": episodes, "frames": frames, "grasp_attempts": grasps, "grasp_successes": successes,
             "grasp_success_rate": successes / grasps if grasps else None,
-            "frames_per_element": dict(per_element)}
+            "frames_per_element": dict(per_element),
+            "grasped_object_area": None if not areas else {
+                "median": float(np.median(areas)), "mean": float(np.mean(areas)),
+                "share_under_1.5%": float(np.mean(np.array(areas) < 0.015)),
+                "what": "fraction of the image the first grasp's object covers, mean over the episode's frames"}}

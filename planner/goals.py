@@ -2,8 +2,10 @@
 true object positions it shows; a run succeeds when its final scene matches them.
 
 Every run, planned or scripted, starts with :func:`start_episode`: the reset heap and
-one still step, so the model has its two context frames and the scripted goal is
-reachable exactly from where the planner starts.
+the still step(s) that collected episodes start with, so the model has its two context
+frames and the scripted goal is reachable exactly from where the planner starts. The
+goal image and positions are taken after the scripted action's retreat and rest: the
+arm is back at its start pose and the heap is still.
 """
 
 from __future__ import annotations
@@ -15,12 +17,11 @@ import numpy as np
 
 from collect.files import atomic_write
 from collect.grasp_sampler import SamplerConfig, sample_grasp
-from collect.hierarchy import SEMANTIC_ACTIONS, SemanticAction
-from collect.policies import plan
+from collect.hierarchy import SEMANTIC_ACTIONS, SemanticAction, still_movements
+from collect.policies import perform, plan
 from sim.env import PandaHeapEnv
 from sim.media import write_png
 
-STILL = np.array([0.0, 0.0, 0.0, 0.0, -1.0])  # open gripper, no motion
 SUCCESS_RADIUS = 0.04  # m
 MIN_DISPLACEMENT = 0.08  # a goal moves its object at least this far (m), twice the success radius
 
@@ -30,10 +31,12 @@ class GoalError(ValueError):
 
 
 def start_episode(env: PandaHeapEnv, seed: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Reset to ``seed``'s heap and take one still step: (frames, actions) observed so far."""
-    first = env.reset(seed=seed)
-    second = env.step(STILL)
-    return [first.observation["rgb"], second.observation["rgb"]], [STILL.copy()]
+    """Reset to ``seed``'s heap and take the still start steps: (frames, actions) observed so far."""
+    frames, actions = [env.reset(seed=seed).observation["rgb"]], []
+    for movement in still_movements():
+        frames.append(env.step(movement.action).observation["rgb"])
+        actions.append(movement.action.copy())
+    return frames, actions
 
 
 def object_positions(env: PandaHeapEnv) -> dict[str, list[float]]:
@@ -53,8 +56,11 @@ def action_from_json(data: dict) -> SemanticAction:
 
 
 def run_semantic_action(env: PandaHeapEnv, action: SemanticAction) -> list[np.ndarray]:
-    """Execute ``action``'s elementary movements; the frames after each step."""
-    return [env.step(m.action).observation["rgb"] for m in plan(env, action)]
+    """Execute ``action``'s elementary movements (its rest until the heap is still); the frames
+    after each step."""
+    frames = []
+    perform(env, plan(env, action), lambda m: frames.append(env.step(m.action).observation["rgb"]))
+    return frames
 
 
 def make_goal(env: PandaHeapEnv, seed: int, out: str | Path, attempts: int = 10,

@@ -8,8 +8,9 @@ always points down. Each step lasts ``control_period`` seconds of simulated time
 
 Observation: ``rgb`` (H, W, 3) uint8 and ``depth`` (H, W) float32 metres from the
 front camera, ``ee_state`` (x, y, z, yaw, opening) in m / rad / m, ``joint_pos`` (9,)
-rad and m. Simulator truth for evaluation is :meth:`PandaHeapEnv.object_states`,
-never part of the observation. There is no task reward (it is always 0).
+rad and m. Simulator truth for evaluation is :meth:`PandaHeapEnv.object_states` and
+:meth:`PandaHeapEnv.segmentation`, never part of the observation. There is no task
+reward (it is always 0).
 """
 
 from __future__ import annotations
@@ -118,6 +119,7 @@ class PandaHeapEnv(dm_env.Environment):
         self._finger_act = np.array([self.model.actuator(f"panda/{j}").id for j in FINGER_JOINTS])
         self._tcp = self.model.site(f"panda/{TCP_SITE}").id
         self._camera = self.model.camera(CAMERA).id
+        self._segment_ids = self._object_lookup()
 
         travel = self.finger_travel
         self.data.qpos[self._arm_qpos] = self._start_q
@@ -208,14 +210,7 @@ class PandaHeapEnv(dm_env.Environment):
                depth: bool = False) -> np.ndarray:
         """Front-camera RGB (uint8) or metric depth (float32) at any size up to the scene's maximum."""
         start = time.perf_counter()
-        size = (height or self.config.image_size[0], width or self.config.image_size[1])
-        renderer = self._renderers.get(size)
-        if renderer is None:
-            try:
-                renderer = self._renderers[size] = mujoco.Renderer(self.model, *size)
-            except mujoco.FatalError as error:
-                raise RuntimeError(f"off-screen rendering failed ({error}); set MUJOCO_GL=egl before "
-                                   "MuJoCo is first imported") from error
+        renderer = self._renderer(height, width)
         renderer.update_scene(self.data, self._camera)
         if depth:
             renderer.enable_depth_rendering()
@@ -225,6 +220,22 @@ class PandaHeapEnv(dm_env.Environment):
             image = renderer.render()
         self.timings["render"] += time.perf_counter() - start
         return image
+
+    def segmentation(self, height: int | None = None, width: int | None = None) -> np.ndarray:
+        """Front-camera object mask (H, W) uint8: k + 1 where ``objects[k]`` is seen, 0 elsewhere."""
+        start = time.perf_counter()
+        renderer = self._renderer(height, width)
+        renderer.update_scene(self.data, self._camera)
+        renderer.enable_segmentation_rendering()
+        ids = renderer.render()
+        renderer.disable_segmentation_rendering()
+        self.timings["render"] += time.perf_counter() - start
+        object_id, object_type = ids[..., 0], ids[..., 1]
+        mask = np.zeros(object_id.shape, dtype=np.uint8)
+        for kind, lookup in self._segment_ids.items():
+            where = (object_type == kind) & (object_id >= 0)
+            mask[where] = lookup[object_id[where]]
+        return mask
 
     def camera_intrinsics(self, height: int | None = None, width: int | None = None) -> CameraIntrinsics:
         h, w = height or self.config.image_size[0], width or self.config.image_size[1]
@@ -254,6 +265,29 @@ class PandaHeapEnv(dm_env.Environment):
         return states
 
     # Internals ---------------------------------------------------------------------
+
+    def _renderer(self, height: int | None, width: int | None) -> mujoco.Renderer:
+        size = (height or self.config.image_size[0], width or self.config.image_size[1])
+        renderer = self._renderers.get(size)
+        if renderer is None:
+            try:
+                renderer = self._renderers[size] = mujoco.Renderer(self.model, *size)
+            except mujoco.FatalError as error:
+                raise RuntimeError(f"off-screen rendering failed ({error}); set MUJOCO_GL=egl before "
+                                   "MuJoCo is first imported") from error
+        return renderer
+
+    def _object_lookup(self) -> dict[int, np.ndarray]:
+        """Segmentation (object type -> id -> object index + 1): soft objects render as flexes,
+        rigid ones as their body's geoms."""
+        geoms = np.zeros(self.model.ngeom, dtype=np.uint8)
+        flexes = np.zeros(max(self.model.nflex, 1), dtype=np.uint8)
+        for k, spec in enumerate(self.objects):
+            if spec.soft:
+                flexes[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_FLEX, spec.name)] = k + 1
+            else:
+                geoms[self.model.geom_bodyid == self.model.body(spec.name).id] = k + 1
+        return {int(mujoco.mjtObj.mjOBJ_GEOM): geoms, int(mujoco.mjtObj.mjOBJ_FLEX): flexes}
 
     def _observe(self) -> dict[str, np.ndarray]:
         return {

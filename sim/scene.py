@@ -29,8 +29,8 @@ class SceneConfig:
     box_wall_thickness: float = 0.01
     box_floor_thickness: float = 0.01
     camera_pos: tuple[float, float, float] = (0.98, 0.0, 0.56)
-    camera_target: tuple[float, float, float] = (0.50, 0.0, 0.13)
-    camera_fovy: float = 42.0  # deg, like a RealSense D435 colour stream
+    camera_target: tuple[float, float, float] = (0.52, 0.0, 0.08)
+    camera_fovy: float = 30.0  # deg: the box fills the image, as the paper's front camera frames it
     max_render_size: tuple[int, int] = (480, 640)  # largest image (height, width) asked for
     timestep: float = 0.004
     impratio: float = 10.0

@@ -33,19 +33,22 @@ def grasp_action(**changes) -> SemanticAction:
 def test_grasp_and_move_decomposes_into_labelled_bounded_steps():
     movements, end = decompose(grasp_action(), START, LOW, HIGH, 0.03, 0.2, 0.08)
     names = [m.element for m in movements]
-    assert list(dict.fromkeys(names)) == ["approach", "grasp", "lift", "move", "drop"]
-    assert 28 <= len(movements) <= 34
+    assert list(dict.fromkeys(names)) == ["approach", "grasp", "lift", "move", "drop", "retreat", "rest"]
+    assert 37 <= len(movements) <= 43
     for element in GRASP_AND_MOVE.element_names:
         indices = [m.movement_index for m in movements if m.element == element]
         assert indices == list(range(len(indices)))
     actions = np.array([m.action for m in movements])
     assert np.all(np.abs(actions[:, :3]) <= 0.03 + 1e-12) and np.all(np.abs(actions[:, 3]) <= 0.2 + 1e-12)
-    np.testing.assert_allclose(START + actions[:, :4].sum(axis=0), end)
-    np.testing.assert_allclose(end, [0.6, -0.1, 0.17, 0.6])  # above the target
+    np.testing.assert_allclose(START + actions[:, :4].sum(axis=0), end, atol=1e-12)
+    dropped = max(i for i, n in enumerate(names) if n == "drop") + 1
+    np.testing.assert_allclose(START + actions[:dropped, :4].sum(axis=0), [0.6, -0.1, 0.17, 0.6], atol=1e-12)  # above the target
+    np.testing.assert_allclose(end, START)  # retreated to where it started, yaw included
+    assert [m.until_rest for m in movements] == [n == "rest" for n in names]
     by_element = {e: actions[[i for i, n in enumerate(names) if n == e], 4] for e in set(names)}
     assert np.allclose(by_element["approach"], gripper_command(0.05, 0.08))
     assert by_element["grasp"][-1] == 1.0 and np.all(by_element["move"] == 1.0)
-    assert np.all(by_element["drop"] == -1.0)
+    assert np.all(by_element["drop"] == -1.0) and np.all(by_element["retreat"] == -1.0)
     # The grasp waypoint is reached exactly at the end of the descent.
     descent = sum(1 for m in movements if m.element in ("approach", "grasp") and m.action[4] < 1)
     np.testing.assert_allclose((START + actions[:descent, :4].sum(axis=0))[:3], [0.45, 0.05, 0.03])
@@ -101,10 +104,11 @@ def test_random_policy_explores_with_the_autograsp_reflex():
     env = PandaHeapEnv()
     cfg = RandomPolicyConfig(steps=14, z_drift=-0.03)
     episode = random_episode(env, seed=0, cfg=cfg)
-    assert episode.length == 15 and episode.policy == "random"
-    assert set(episode.element_index) == {ELEMENT_VOCABULARY.index("random")}
-    heights = episode.states[:-1, 2] + episode.actions[:, 2] - env.config.scene.floor_z
-    closed = episode.actions[:, 4] == 1.0
+    assert episode.length == 16 and episode.policy == "random"
+    assert episode.element_index[0] == ELEMENT_VOCABULARY.index("still")
+    assert set(episode.element_index[1:]) == {ELEMENT_VOCABULARY.index("random")}
+    heights = episode.states[1:-1, 2] + episode.actions[1:, 2] - env.config.scene.floor_z
+    closed = episode.actions[1:, 4] == 1.0
     assert closed.any() and np.all(closed[heights < cfg.close_below])
 
 
@@ -122,7 +126,7 @@ def reference(tmp_path_factory) -> Path:
 def test_parallel_collection_writes_valid_episodes(reference):
     summary = json.loads((reference / "summary.json").read_text())
     assert summary["episodes"] == 3 and summary["grasp_attempts"] == 3
-    assert set(summary["frames_per_element"]) == set(GRASP_AND_MOVE.element_names)
+    assert set(summary["frames_per_element"]) == {"still", *GRASP_AND_MOVE.element_names}
     for i, path in enumerate(sorted(reference.glob("episode_*.hdf5"))):
         episode = read_episode(path)
         assert episode.seed == episode_seed(5, i)
@@ -186,8 +190,56 @@ def test_several_semantic_actions_in_one_episode():
 
     episode = grasp_episode(PandaHeapEnv(), seed=3, actions_per_episode=2)
     assert len(episode.grasps) == 2
-    assert set(episode.semantic_index) == {0, 1}
+    assert set(episode.semantic_index) == {-1, 0, 1}  # -1: the still start
     assert list(episode.semantic_index) == sorted(episode.semantic_index)
+
+
+def test_episodes_start_still_and_end_retreated_with_the_heap_at_rest(reference):
+    from collect.hierarchy import MAX_REST_EXTENSION, REST_SPEED, STILL_STEPS
+
+    for path in sorted(reference.glob("episode_*.hdf5")):
+        episode = read_episode(path)
+        names = [ELEMENT_VOCABULARY[i] for i in episode.element_index]
+        assert names[:STILL_STEPS] == ["still"] * STILL_STEPS and list(episode.semantic_index[:STILL_STEPS]) == [-1]
+        assert np.all(episode.actions[:STILL_STEPS, :4] == 0)
+        order = list(dict.fromkeys(names[STILL_STEPS:]))
+        assert order == list(GRASP_AND_MOVE.element_names) and order[-2:] == ["retreat", "rest"]
+        # Back at the start pose (the commanded pose is reached within 1.5 cm), clear of the box.
+        np.testing.assert_allclose(episode.states[-1, :3], episode.states[0, :3], atol=0.015)
+        rest = names.count("rest")
+        speed = np.linalg.norm(np.diff(episode.object_positions[-2:], axis=0), axis=-1).max() / 0.1
+        assert speed < REST_SPEED or rest == 3 + MAX_REST_EXTENSION
+
+
+def test_segmentation_is_stored_and_follows_the_carried_object(reference):
+    """The mask of a carried object moves with it, and its pixels project where the object is."""
+    checked = 0
+    for path in sorted(reference.glob("episode_*.hdf5")):
+        episode = read_episode(path)
+        grasp = episode.grasps[0]
+        assert episode.segmentation.shape == episode.rgb.shape[:3] and episode.segmentation.dtype == np.uint8
+        assert episode.segmentation.max() <= len(episode.object_names)
+        if not grasp.success:
+            continue
+        k = episode.object_names.index(grasp.object)
+        names = [ELEMENT_VOCABULARY[i] for i in episode.element_index]
+        carried = names.index("drop")  # frame after the last move: the object hangs at the target
+        masks = episode.segmentation == k + 1
+        centroids = []
+        for t in (0, carried):
+            v, u = np.nonzero(masks[t])
+            assert len(v) >= 5
+            centroids.append(np.array([u.mean(), v.mean()]))
+            # The object's true centre, projected with the stored camera, falls on its mask.
+            world_to_camera = np.linalg.inv(episode.camera_extrinsics)
+            x, y, z = world_to_camera[:3, :3] @ episode.object_positions[t, k] + world_to_camera[:3, 3]
+            fx, cx, cy = episode.camera_intrinsics[0, 0], episode.camera_intrinsics[0, 2], episode.camera_intrinsics[1, 2]
+            pixel = np.array([cx + fx * x / -z, cy - fx * y / -z])
+            assert np.linalg.norm(pixel - centroids[-1]) < 4.0, (pixel, centroids[-1])
+        moved = np.linalg.norm(episode.object_positions[carried, k, :2] - episode.object_positions[0, k, :2])
+        assert moved > 0.05 and np.linalg.norm(centroids[1] - centroids[0]) > 3.0
+        checked += 1
+    assert checked >= 1
 
 
 def test_jpeg_episode_files_read_back(episode_dir, tmp_path):
