@@ -3,7 +3,10 @@
 A window is ``context + horizon`` consecutive frames with the actions between
 them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
 ``actions`` (L - 1, 5), ``states`` (L, 5), ``labels`` (L - 1,) int64 indices into
-``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's). Files are split
+``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's). With
+``object_masks``, also ``object_mask`` (L, H, W) bool: the pixels of the objects that
+move in the window, where they are in each frame together with where they were at
+the last context frame (all false where a file has no segmentation). Files are split
 into train / val / test (0.9 / 0.05 / 0.05) by a hash of their name, so the split
 never depends on which other files are present.
 """
@@ -22,10 +25,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from collect.episode_file import EpisodeFileError, episode_length, open_episode, read_frames
+from collect.episode_file import EpisodeFileError, episode_length, open_episode, read_frames, read_segmentation
 
 SPLITS = {"train": (0.0, 0.9), "val": (0.9, 0.95), "test": (0.95, 1.0), "all": (0.0, 1.0)}
 ACTION_DIM = STATE_DIM = 5
+MOVED = 0.01  # an object moves in a window when its centre leaves its last-context place by this much (m)
 
 
 def split_of(path: str | Path) -> str:
@@ -69,6 +73,7 @@ class EpisodeInfo:
     path: Path
     length: int
     labelled: bool
+    segmented: bool
     whole_video: bool  # mp4: decoding any frame decodes the whole video, so keep it decoded
 
 
@@ -81,18 +86,18 @@ class EpisodeDataset(Dataset):
 
     def __init__(self, sources: list[str | Path], split: str = "train", context: int = 2, horizon: int = 10,
                  image_size: tuple[int, int] = (48, 64), stride: int = 1, cache: bool = False,
-                 skip_bad: bool = False):
+                 skip_bad: bool = False, object_masks: bool = False):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {tuple(SPLITS)}, got {split!r}")
-        self.window = context + horizon
-        self.image_size, self.cache = image_size, cache
+        self.window, self.context = context + horizon, context
+        self.image_size, self.cache, self.object_masks = image_size, cache, object_masks
         files = [p for p in find_episode_files(sources) if split == "all" or split_of(p) == split]
         self.episodes: list[EpisodeInfo] = []
         for path in files:
             try:
                 with open_episode(path) as f:
                     self.episodes.append(EpisodeInfo(path, episode_length(f, path), "policy/element_index" in f,
-                                                     "frames" in f["env/cam0_video"]))
+                                                     "env/cam0_segmentation" in f, "frames" in f["env/cam0_video"]))
             except EpisodeFileError as error:
                 if not skip_bad:
                     raise
@@ -121,8 +126,26 @@ class EpisodeDataset(Dataset):
         actions = np.asarray(f["policy/actions"][start: stop - 1], dtype=np.float64)
         labels = (f["policy/element_index"][start: stop - 1] if info.labelled
                   else np.full(stop - start - 1, -1))
-        return {"images": frames, "actions": to_five_actions(actions, states), "states": to_five_states(states),
+        item = {"images": frames, "actions": to_five_actions(actions, states), "states": to_five_states(states),
                 "labels": np.asarray(labels, dtype=np.int64)}
+        if self.object_masks:
+            item["segmentation"], item["centres"] = self._segmentation(f, info, start, stop)
+        return item
+
+    def _segmentation(self, f: h5py.File, info: EpisodeInfo, start: int, stop: int):
+        h, w = self.image_size
+        if not info.segmented:
+            return np.zeros((stop - start, h, w), np.uint8), np.zeros((stop - start, 0, 3))
+        masks = read_segmentation(f, info.path, start, stop)
+        if masks.shape[1:] != self.image_size:
+            masks = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST) for m in masks])
+        return masks, f["misc/object_positions"][start:stop]
+
+    def _moved_object_mask(self, segmentation: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        last = self.context - 1
+        moved = np.linalg.norm(centres - centres[last], axis=-1).max(axis=0) > MOVED
+        ids = np.flatnonzero(moved) + 1
+        return np.isin(segmentation, ids) | np.isin(segmentation[last], ids)[None]
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         episode, start = self.windows[index]
@@ -136,5 +159,8 @@ class EpisodeDataset(Dataset):
         else:
             item = self._read(info, start, start + self.window)
         images = torch.from_numpy(np.ascontiguousarray(item["images"])).permute(0, 3, 1, 2).float() / 255.0
-        return {"images": images, "actions": torch.from_numpy(item["actions"]).float(),
-                "states": torch.from_numpy(item["states"]).float(), "labels": torch.from_numpy(item["labels"])}
+        out = {"images": images, "actions": torch.from_numpy(item["actions"]).float(),
+               "states": torch.from_numpy(item["states"]).float(), "labels": torch.from_numpy(item["labels"])}
+        if self.object_masks:
+            out["object_mask"] = torch.from_numpy(self._moved_object_mask(item["segmentation"], item["centres"]))
+        return out

@@ -61,6 +61,21 @@ def test_windows_follow_the_episode_files(episode_dir):
     assert ELEMENT_VOCABULARY[item["labels"][0]] == "approach"
 
 
+def test_object_masks_cover_the_objects_that_move_in_a_window(episode_dir):
+    dataset = EpisodeDataset([episode_dir], split="all", context=2, horizon=20, object_masks=True)
+    episode = read_episode(sorted(episode_dir.glob("*.hdf5"))[0])
+    item = dataset[0]
+    mask = item["object_mask"]
+    assert mask.shape == (22, 48, 64) and mask.dtype == torch.bool
+    centres = episode.object_positions[:22]
+    moved = np.flatnonzero(np.linalg.norm(centres - centres[1], axis=-1).max(0) > 0.01)
+    assert len(moved) >= 1
+    expected = np.isin(episode.segmentation[:22], moved + 1) | np.isin(episode.segmentation[1], moved + 1)
+    assert np.array_equal(mask.numpy(), expected) and mask[1:].any()
+    still = np.setdiff1d(np.arange(len(episode.object_names)), moved) + 1
+    assert not mask.numpy()[np.isin(episode.segmentation[:22], still) & ~np.isin(episode.segmentation[1], moved + 1)].any()
+
+
 def test_cached_windows_equal_uncached_ones(episode_dir):
     plain = EpisodeDataset([episode_dir], split="all", stride=5)
     cached = EpisodeDataset([episode_dir], split="all", stride=5, cache=True)

@@ -39,9 +39,18 @@ def test_phases_average_the_frames_each_element_produced():
     assert phase_of_labels(np.array([[-1, ELEMENT_VOCABULARY.index("random")]])).tolist() == [["", ""]]
 
 
+def test_frames_without_a_score_are_left_out():
+    nan = np.nan
+    scores = np.array([[[10, nan, 30], [20, nan, 20]], [[nan, nan, nan], [nan, nan, nan]]])
+    result = summarise_frame_metric(scores, True, None)
+    assert result["best"] == {"mean": 20.0, "se": 0.0, "n": 1}  # sequence 1 has no score at all
+    assert result["average"]["mean"] == 20.0 and result["final_goal"]["best"]["mean"] == 30.0
+    assert result["per_frame"]["best"][0] == 10.0 and np.isnan(result["per_frame"]["best"][1])
+
+
 def run_config(checkpoint, data, out, **changes):
     base = dict(checkpoint=str(checkpoint), data=(str(data),), out=str(out), split="all", samples=3, sequences=3,
-                batch_size=2, metrics=("psnr", "ssim", "lpips", "fvd"), fvd_samples=1, grid_sequences=2,
+                batch_size=2, metrics=("psnr", "ssim", "lpips", "object_psnr", "fvd"), fvd_samples=1, grid_sequences=2,
                 progress=False)
     return EvalConfig(**{**base, **changes})
 
@@ -68,6 +77,7 @@ def test_evaluate_writes_the_report_with_baselines_phases_and_fvd(tiny_checkpoin
     assert model["psnr"]["best"]["mean"] >= model["psnr"]["average"]["mean"]
     text = (out / "report.md").read_text()
     assert "copy last frame" in text and "final goal" in text and "LPIPS not reported" in text
+    assert "object PSNR (dB) best" in text and model["object_psnr"]["average"]["n"] >= 1
 
     # Deterministic given the seed: the same sequences and samples without FVD give the same PSNR.
     again = evaluate(run_config(tiny_checkpoint, episode_dir, tmp_path / "again", metrics=("psnr",)))

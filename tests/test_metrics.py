@@ -9,7 +9,7 @@ import scipy.linalg
 import torch
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
-from vpgo.metrics import LPIPS, MetricUnavailable, frechet_distance, i3d_features, psnr, ssim
+from vpgo.metrics import LPIPS, MetricUnavailable, frechet_distance, i3d_features, masked_psnr, psnr, ssim
 from vpgo.metrics.fvd import trace_sqrt_product
 from vpgo.metrics.i3d import InceptionI3D, installed_weights_path, load_i3d, load_i3d_variables
 from vpgo.metrics.lpips import BACKBONES
@@ -30,6 +30,32 @@ def test_psnr_matches_scikit_image_and_caps_identical_frames():
         ref = peak_signal_noise_ratio(a[i].numpy(), b[i].numpy(), data_range=1.0)
         assert ours[i].item() == pytest.approx(ref, abs=1e-3)
     assert psnr(a, a).tolist() == pytest.approx([100.0] * 3)
+
+
+def blob_video(positions: list[int], size: int = 6) -> torch.Tensor:
+    """(T, 3, 48, 64) grey frames with a red square whose left edge is at each x of ``positions``."""
+    frames = torch.full((len(positions), 3, 48, 64), 0.5)
+    for t, x in enumerate(positions):
+        frames[t, :, 20: 20 + size, x: x + size] = torch.tensor([0.9, 0.1, 0.1])[:, None, None]
+    return frames
+
+
+def test_object_psnr_tells_a_moved_blob_from_a_copied_one():
+    truth = blob_video([10, 14, 18, 22, 26])  # frame 0: the last context frame
+    blob = (truth[..., 0, :, :] - 0.9).abs() < 1e-6  # (T, H, W): where the blob truly is
+    mask = blob[1:] | blob[:1]  # with where it was at the last context frame
+    future = truth[1:]
+    copied = truth[:1].expand_as(future)  # copy-last-frame: the blob stays put
+    moved = blob_video([10, 13, 19, 22, 25])[1:]  # the blob carried, a pixel off now and then
+    object_copied, object_moved = masked_psnr(copied, future, mask), masked_psnr(moved, future, mask)
+    assert torch.all(object_moved > object_copied + 3.0), (object_moved, object_copied)
+    # Over the whole frame the small blob barely counts: both look good.
+    assert torch.all(psnr(copied, future) > object_copied + 10.0)
+    # Inside the mask it is the ordinary PSNR of those pixels; an empty mask gets no score.
+    inside = mask[0]
+    mse = ((copied[0] - future[0]) ** 2)[:, inside].mean()
+    assert object_copied[0].item() == pytest.approx(-10 * np.log10(mse.item()), rel=1e-5)
+    assert torch.isnan(masked_psnr(copied[:1], future[:1], torch.zeros_like(mask[:1]))).all()
 
 
 def test_ssim_matches_scikit_image_and_torchmetrics():

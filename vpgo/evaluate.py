@@ -10,6 +10,12 @@ those of the generated clips (context + prediction): one distance per sample ind
 over a batch of ``fvd_batch`` sequences, reported as mean +- standard error over the
 sample indices. Two baselines run in the same pass: the last context frame repeated,
 and the model given another sequence's actions.
+
+Object PSNR says whether the model foresees what the arm does to the heap: PSNR
+inside the mask of the objects that move in the window (where each truly is in a
+frame, together with where it was at the last context frame), from the episodes'
+segmentation. Frames with an empty mask get no score; sequences in which nothing
+moves are left out of that metric (its n says how many count).
 """
 
 from __future__ import annotations
@@ -27,13 +33,13 @@ from collect.dataset import EpisodeDataset
 from collect.episode import ELEMENT_VOCABULARY
 from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
 from vpgo.metrics import (LPIPS, MIN_FRAMES, RESIZE_METHOD, MetricUnavailable, frechet_distance, i3d_features,
-                          load_i3d, psnr, ssim)
+                          load_i3d, masked_psnr, psnr, ssim)
 from vpgo.model import VPGO
 from vpgo.train import resolve_device
 
-FRAME_METRICS = ("psnr", "ssim", "lpips")
+FRAME_METRICS = ("psnr", "ssim", "lpips", "object_psnr")
 ALL_METRICS = (*FRAME_METRICS, "fvd")
-HIGHER_IS_BETTER = {"psnr": True, "ssim": True, "lpips": False, "fvd": False}
+HIGHER_IS_BETTER = {"psnr": True, "ssim": True, "lpips": False, "object_psnr": True, "fvd": False}
 # The paper's Table A4/5 stages, from the element that produced each predicted frame.
 PHASES = {"approaching": ("approach",), "grasping": ("grasp",), "moving": ("lift", "move", "drop", "hold")}
 VARIANTS = ("model", "shuffled_actions", "copy_last_frame")
@@ -81,30 +87,47 @@ def mean_se(values: np.ndarray) -> dict[str, float]:
     return {"mean": float(values.mean()), "se": float(se), "n": int(len(values))}
 
 
+def _mean(values: np.ndarray, weights: np.ndarray, axis) -> np.ndarray:
+    """Weighted mean that ignores NaN scores (frames without one); NaN where nothing counts."""
+    weights = weights * np.isfinite(values)
+    total = weights.sum(axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 0, (np.nan_to_num(values) * weights).sum(axis) / total, np.nan)
+
+
+def _mean_se_finite(values: np.ndarray) -> dict[str, float] | None:
+    values = values[np.isfinite(values)]
+    return mean_se(values) if len(values) else None
+
+
 def summarise_frame_metric(scores: np.ndarray, higher_is_better: bool, phases: np.ndarray | None) -> dict:
     """scores (S, N, H) per sequence, sample and predicted frame -> the paper's table entries.
 
     The best sample is chosen once per sequence by its time-averaged score; the phase and
-    final-goal rows report that same sample's frames.
+    final-goal rows report that same sample's frames. NaN scores (the object metric where
+    no object is in view) are left out of every mean.
     """
-    per_sample = scores.mean(axis=2)
-    best = per_sample.argmax(1) if higher_is_better else per_sample.argmin(1)
+    ones = np.ones_like(scores)
+    per_sample = _mean(scores, ones, 2)  # (S, N)
+    ranked = np.where(np.isfinite(per_sample), per_sample, -np.inf if higher_is_better else np.inf)
+    best = ranked.argmax(1) if higher_is_better else ranked.argmin(1)
     best_frames = scores[np.arange(len(scores)), best]  # (S, H)
-    result = {"best": mean_se(best_frames.mean(1)), "average": mean_se(per_sample.mean(1)),
+    per_sequence = _mean(per_sample, ones[:, :, 0], 1)
+    result = {"best": _mean_se_finite(_mean(best_frames, ones[:, 0], 1)), "average": _mean_se_finite(per_sequence),
               "best_sample_index": best.tolist(),
-              "per_frame": {"best": best_frames.mean(0).tolist(), "average": scores.mean(axis=(0, 1)).tolist()},
-              "final_goal": {"best": mean_se(best_frames[:, -1]), "average": mean_se(scores[:, :, -1].mean(1))}}
+              "per_frame": {"best": _mean(best_frames, ones[:, 0], 0).tolist(),
+                            "average": _mean(scores, ones, (0, 1)).tolist()},
+              "final_goal": {"best": _mean_se_finite(best_frames[:, -1]),
+                             "average": _mean_se_finite(_mean(scores[:, :, -1], ones[:, :, 0], 1))}}
     if phases is not None:
         result["phases"] = {}
         for phase in PHASES:
-            mask = phases == phase  # (S, H)
-            rows = mask.any(1)
-            if not rows.any():
+            weights = (phases == phase).astype(np.float64)  # (S, H)
+            best_phase = _mean_se_finite(_mean(best_frames, weights, 1))
+            if best_phase is None:
                 continue
-            weights = mask[rows] / mask[rows].sum(1, keepdims=True)
-            result["phases"][phase] = {
-                "best": mean_se((best_frames[rows] * weights).sum(1)),
-                "average": mean_se((scores[rows] * weights[:, None]).sum(2).mean(1))}
+            average = _mean(_mean(scores, np.broadcast_to(weights[:, None], scores.shape), 2), ones[:, :, 0], 1)
+            result["phases"][phase] = {"best": best_phase, "average": _mean_se_finite(average)}
     return result
 
 
@@ -143,10 +166,13 @@ class _Metrics:
                 self.unavailable["fvd"] = str(error)
         self.frame = [m for m in FRAME_METRICS if m in self.names and m not in self.unavailable]
 
-    def per_frame(self, prediction: torch.Tensor, target: torch.Tensor) -> dict[str, np.ndarray]:
-        """prediction (B, N, H, 3, h, w), target (B, H, 3, h, w) -> {metric: (B, N, H)}."""
+    def per_frame(self, prediction: torch.Tensor, target: torch.Tensor,
+                  object_mask: torch.Tensor | None) -> dict[str, np.ndarray]:
+        """prediction (B, N, H, 3, h, w), target (B, H, 3, h, w), object_mask (B, H, h, w)
+        -> {metric: (B, N, H)}."""
         target = target[:, None].expand_as(prediction)
-        functions = {"psnr": psnr, "ssim": ssim, "lpips": self.lpips}
+        functions = {"psnr": psnr, "ssim": ssim, "lpips": self.lpips,
+                     "object_psnr": lambda p, t: masked_psnr(p, t, object_mask[:, None].expand(*p.shape[:3], *p.shape[4:]))}
         return {m: functions[m](prediction, target).cpu().numpy() for m in self.frame}
 
 
@@ -158,14 +184,20 @@ def evaluate(cfg: EvalConfig) -> dict:
     payload = load_checkpoint(cfg.checkpoint)
     model: VPGO = model_from_checkpoint(cfg.checkpoint).to(device).eval()
     image_size = model.cfg.image_size
-    dataset = EpisodeDataset(list(cfg.data), cfg.split, cfg.context, cfg.horizon, image_size)
+    dataset = EpisodeDataset(list(cfg.data), cfg.split, cfg.context, cfg.horizon, image_size,
+                             object_masks="object_psnr" in cfg.metrics)
     if not len(dataset):
         raise ValueError(f"--data {' '.join(cfg.data)} --split {cfg.split}: no windows of "
                          f"{cfg.context + cfg.horizon} frames")
     metrics = _Metrics(cfg, device)
     chosen = select_sequences(len(dataset), cfg.sequences, cfg.seed)
     items = [dataset[int(i)] for i in chosen]
-    labelled = all(dataset.episodes[dataset.windows[int(i)][0]].labelled for i in chosen)
+    episodes = [dataset.episodes[dataset.windows[int(i)][0]] for i in chosen]
+    labelled = all(e.labelled for e in episodes)
+    if "object_psnr" in metrics.frame and not all(e.segmented for e in episodes):
+        metrics.frame.remove("object_psnr")
+        metrics.unavailable["object_psnr"] = ("object PSNR unavailable: some test files have no env/cam0_segmentation "
+                                              "(RoboNet's, or collected before it was recorded)")
     fvd_k = min(cfg.samples, cfg.fvd_samples or cfg.samples)
     # Picture rows spread over the selection (neighbouring windows look alike).
     pictured = set(np.linspace(0, len(items) - 1, cfg.grid_sequences).round().astype(int).tolist()) \
@@ -183,13 +215,14 @@ def evaluate(cfg: EvalConfig) -> dict:
         context, future = images[:, : cfg.context], images[:, cfg.context:]
         stack = lambda key, src: torch.stack([b[key] for b in src]).to(device)  # noqa: E731
         states, labels = stack("states", batch)[:, : cfg.context], stack("labels", batch)
+        object_mask = stack("object_mask", batch)[:, cfg.context:] if "object_psnr" in metrics.frame else None
         torch.manual_seed(cfg.seed * 1_000_003 + start)
         generated = {
             "model": model.predict(context, stack("actions", batch), cfg.samples, states, labels),
             "shuffled_actions": model.predict(context, stack("actions", others), cfg.samples, states, labels),
             "copy_last_frame": context[:, -1:, None].expand(-1, 1, cfg.horizon, -1, -1, -1)}
         for variant, frames in generated.items():
-            for name, value in metrics.per_frame(frames, future).items():
+            for name, value in metrics.per_frame(frames, future, object_mask).items():
                 scores[variant][name].append(value)
         if metrics.i3d is not None:
             features["real"].append(i3d_features(metrics.i3d, images))
@@ -200,7 +233,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         phases.append(phase_of_labels(labels[:, cfg.context - 1:].cpu().numpy()))
         for j in range(len(batch)):
             if start + j in pictured:
-                grid.append({"index": start + j, "truth": images[j].cpu(), "samples": generated["model"][j].cpu()})
+                grid.append({"index": start + j, "truth": images[j].cpu(), "samples": generated["model"][j].cpu(),
+                             "object_mask": None if object_mask is None else batch[j]["object_mask"]})
         bar.update(len(batch))
     bar.close()
     seconds = time.perf_counter() - started

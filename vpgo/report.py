@@ -11,7 +11,8 @@ from collect.files import atomic_write
 from sim.media import contact_sheet, upscale, write_gif, write_png
 
 LABELS = {"model": "VP-GO", "shuffled_actions": "VP-GO, shuffled actions", "copy_last_frame": "copy last frame"}
-TITLES = {"psnr": "PSNR (dB)", "ssim": "SSIM", "lpips": "LPIPS", "fvd": "FVD"}
+TITLES = {"psnr": "PSNR (dB)", "ssim": "SSIM", "lpips": "LPIPS", "object_psnr": "object PSNR (dB)", "fvd": "FVD"}
+OUTLINE = (255, 230, 0)  # the moved objects' mask, drawn on the pictures
 
 
 def cell(entry: dict | None, metric: str) -> str:
@@ -115,8 +116,18 @@ def _to_uint8(frames) -> np.ndarray:
     return (frames.clamp(0, 1).permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
 
 
+def outline(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """frames (T, H, W, 3) uint8 with the border pixels of masks (T, H, W) drawn in ``OUTLINE``."""
+    padded = np.pad(masks, ((0, 0), (1, 1), (1, 1)))
+    inner = padded[:, :-2, 1:-1] & padded[:, 2:, 1:-1] & padded[:, 1:-1, :-2] & padded[:, 1:-1, 2:]
+    drawn = frames.copy()
+    drawn[masks & ~inner] = OUTLINE
+    return drawn
+
+
 def _grid(out: Path, grid: list[dict], best: list[int] | None, context: int) -> list[str]:
-    """Rows per sequence: ground truth, best-PSNR sample, a random sample (sample 0)."""
+    """Rows per sequence: ground truth, best-PSNR sample, a random sample (sample 0); the moved
+    objects' true mask outlined on all three where the episodes have segmentation."""
     if not grid:
         return []
     rows, gif = [], []
@@ -126,7 +137,8 @@ def _grid(out: Path, grid: list[dict], best: list[int] | None, context: int) -> 
         chosen = best[seq["index"]] if best is not None else 0
         for frames in (truth, np.concatenate([pad, _to_uint8(seq["samples"][chosen])]),
                        np.concatenate([pad, _to_uint8(seq["samples"][0])])):
-            rows.append(frames)
+            mask = seq.get("object_mask")
+            rows.append(frames if mask is None else outline(frames, mask.numpy()))
     width = len(rows[0])
     write_png(out / "predictions.png", upscale(contact_sheet([f for r in rows for f in r], columns=width), 2))
     for t in range(width):
@@ -157,6 +169,9 @@ def write_report(out: Path, report: dict, grid: list[dict]) -> None:
     if isinstance(protocol["phases"], dict):
         for variant in ("model", "copy_last_frame"):
             lines += [f"## Per stage ({LABELS[variant]})", "", phase_table(results, metrics, variant), ""]
+    if "object_psnr" in metrics:
+        lines += ["Object PSNR: inside the mask of the objects that move in the window (where each is in a frame, "
+                  "together with where it was at the last context frame; outlined in yellow in the pictures).", ""]
     lines += [f"Evaluation took {protocol['seconds']:.0f} s on {protocol['device']}.", ""]
     lines += [f"![{p}]({p})" for p in pictures if p.endswith(".png")]
     with atomic_write(out / "metrics.json") as tmp:

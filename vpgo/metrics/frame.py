@@ -1,6 +1,6 @@
 """Per-frame quality on images in [0, 1] (data range 1.0), the protocol of FACTS section 4.
 
-Both functions take (..., C, H, W) tensors and return one value per image (...).
+Each takes (..., C, H, W) tensors and returns one value per image (...).
 """
 
 from __future__ import annotations
@@ -16,6 +16,16 @@ def psnr(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """PSNR (dB) per image over (C, H, W), data range 1.0, at most 100 dB."""
     mse = ((prediction.float() - target.float()) ** 2).mean(dim=(-3, -2, -1))
     return 10 * torch.log10(1.0 / (mse + PSNR_EPS))
+
+
+def masked_psnr(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """PSNR (dB) per image over the pixels where ``mask`` (..., H, W) is true, all channels;
+    NaN where the mask is empty (no score rather than a made-up one)."""
+    weight = mask.float().unsqueeze(-3)
+    squared = ((prediction.float() - target.float()) ** 2 * weight).sum(dim=(-3, -2, -1))
+    count = weight.sum(dim=(-3, -2, -1)) * prediction.shape[-3]
+    value = 10 * torch.log10(1.0 / (squared / count.clamp(min=1) + PSNR_EPS))
+    return torch.where(count > 0, value, torch.full_like(value, float("nan")))
 
 
 def _valid_blur_matrix(size: int, device: torch.device) -> torch.Tensor:
