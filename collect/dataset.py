@@ -6,7 +6,13 @@ them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
 ``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's). With
 ``object_masks``, also ``object_mask`` (L, H, W) bool: the pixels of the objects that
 move in the window, where they are in each frame together with where they were at
-the last context frame (all false where a file has no segmentation). Files are split
+the last context frame (all false where a file has no segmentation).
+
+``starts="any"`` takes every window of an episode (with ``stride``); ``starts="action"``
+one window per semantic action, whose context frames are the two before its first
+movement (for the first action: the reset and the still step), so a long enough
+horizon covers the whole action as the planner predicts it. Files without semantic
+labels (random exploration, RoboNet) give the window at their start. Files are split
 into train / val / test (0.9 / 0.05 / 0.05) by a hash of their name, so the split
 never depends on which other files are present.
 """
@@ -27,6 +33,7 @@ from torch.utils.data import Dataset
 
 from collect.episode_file import EpisodeFileError, episode_length, open_episode, read_frames, read_segmentation
 
+WINDOW_STARTS = ("any", "action")
 SPLITS = {"train": (0.0, 0.9), "val": (0.9, 0.95), "test": (0.95, 1.0), "all": (0.0, 1.0)}
 ACTION_DIM = STATE_DIM = 5
 MOVED = 0.01  # an object moves in a window when its centre leaves its last-context place by this much (m)
@@ -68,12 +75,20 @@ def to_five_states(states: np.ndarray) -> np.ndarray:
     return fixed
 
 
+def _action_starts(f: h5py.File) -> tuple[int, ...]:
+    if "policy/semantic_index" not in f:
+        return ()
+    index = f["policy/semantic_index"][:]
+    return tuple(int(t) for t in np.flatnonzero((index >= 0) & (np.diff(index, prepend=-1) != 0)))
+
+
 @dataclass(frozen=True)
 class EpisodeInfo:
     path: Path
     length: int
     labelled: bool
     segmented: bool
+    action_starts: tuple[int, ...]  # first step of each semantic action (empty when unlabelled)
     whole_video: bool  # mp4: decoding any frame decodes the whole video, so keep it decoded
 
 
@@ -86,9 +101,11 @@ class EpisodeDataset(Dataset):
 
     def __init__(self, sources: list[str | Path], split: str = "train", context: int = 2, horizon: int = 10,
                  image_size: tuple[int, int] = (48, 64), stride: int = 1, cache: bool = False,
-                 skip_bad: bool = False, object_masks: bool = False):
+                 skip_bad: bool = False, object_masks: bool = False, starts: str = "any"):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {tuple(SPLITS)}, got {split!r}")
+        if starts not in WINDOW_STARTS:
+            raise ValueError(f"--windows must be one of {WINDOW_STARTS}, got {starts!r}")
         self.window, self.context = context + horizon, context
         self.image_size, self.cache, self.object_masks = image_size, cache, object_masks
         files = [p for p in find_episode_files(sources) if split == "all" or split_of(p) == split]
@@ -97,13 +114,19 @@ class EpisodeDataset(Dataset):
             try:
                 with open_episode(path) as f:
                     self.episodes.append(EpisodeInfo(path, episode_length(f, path), "policy/element_index" in f,
-                                                     "env/cam0_segmentation" in f, "frames" in f["env/cam0_video"]))
+                                                     "env/cam0_segmentation" in f, _action_starts(f),
+                                                     "frames" in f["env/cam0_video"]))
             except EpisodeFileError as error:
                 if not skip_bad:
                     raise
                 warnings.warn(f"skipping {error}", stacklevel=2)
-        self.windows = [(i, start) for i, ep in enumerate(self.episodes)
-                        for start in range(0, ep.length - self.window + 1, stride)]
+        if starts == "any":
+            self.windows = [(i, start) for i, ep in enumerate(self.episodes)
+                            for start in range(0, ep.length - self.window + 1, stride)]
+        else:
+            self.windows = [(i, start) for i, ep in enumerate(self.episodes)
+                            for start in ([a + 1 - context for a in ep.action_starts] or [0])
+                            if 0 <= start and start + self.window <= ep.length]
         self._pid, self._handles, self._memory = os.getpid(), {}, {}
 
     def __len__(self) -> int:

@@ -30,7 +30,7 @@ PLANNERS = ("cem", "icem", "semantic", "random")
 @dataclass(frozen=True)
 class MPCConfig:
     planner: str = "semantic"
-    max_steps: int = 40  # environment steps after the still start step
+    max_steps: int = 135  # environment steps after the still start: room for three grasp-and-moves of ~45
     patience: int = 10  # cem/icem stop when the observed cost has not improved for this many steps
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15

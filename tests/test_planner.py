@@ -150,10 +150,10 @@ def test_closed_loop_runs_write_all_outputs(goal_task, tiny_checkpoint, tmp_path
     video = iio.imread(tmp_path / "cem" / "video.gif")
     assert video.shape[0] == 4 and video.shape[2] == 3 * (3 * 64 + 4)
     assert iio.imread(tmp_path / "cem" / "final.png").shape == (48, 64, 3)
-    semantic = replace(fast, planner="semantic", max_steps=40,
+    semantic = replace(fast, planner="semantic", max_steps=50,
                        semantic=SemanticPlannerConfig(iterations=1, candidates=3, elites=2))
     result = run_visual_mpc(path, tmp_path / "sem", semantic, str(tiny_checkpoint))
-    assert len(result["semantic_actions"]) == 1 and 25 <= result["steps"] <= 40
+    assert len(result["semantic_actions"]) == 1 and 37 <= result["steps"] <= 50
     assert isinstance(result["success"], bool) and (tmp_path / "sem" / "video.gif").is_file()
 
 
@@ -169,10 +169,10 @@ def test_semantic_replanning_keeps_the_grasp_and_searches_only_the_rest(goal_tas
     assert again["grasp_point"] == first["grasp_point"] and again["yaw"] == first["yaw"]
     assert trajectory.rollouts[:2] == [3, 3] and len(trajectory.plan_seconds) >= 2
     # The replanned rest is executed: the episode goes on to the drop, with a prediction for every step.
-    assert 25 <= len(trajectory.actions) - 1 <= 40 and all(p is not None for p in trajectory.predicted[2:])
+    assert len(trajectory.actions) - 1 >= 37 and all(p is not None for p in trajectory.predicted[2:])
     with pytest.raises(ValueError, match="--replan-after must name elements of grasp_and_move"):
         VisualMPC(env, None, iio.imread(goal_task[0]), replace(cfg, semantic=SemanticPlannerConfig(
-            replan_after=("drop",))))
+            replan_after=("rest",))))
     env.close()
 
 

@@ -84,10 +84,17 @@ def losses(out: Path) -> list[float]:
 
 
 def test_tiny_overfits_a_handful_of_sequences(episode_dir, tmp_path):
-    few = tmp_path / "few"
-    few.mkdir()
-    shutil.copy(next(episode_dir.glob("*.hdf5")), few / "episode_000000.hdf5")  # 20 windows
-    train(run_config(few, tmp_path / "run", steps=150))
+    from collect.episode_file import read_episode, write_episode
+
+    episode = read_episode(next(episode_dir.glob("*.hdf5")))
+    frames, steps = slice(0, 31), slice(0, 30)  # the first 31 frames: 20 windows
+    write_episode(tmp_path / "few" / "episode_000000.hdf5", replace(
+        episode, rgb=episode.rgb[frames], depth=episode.depth[frames], states=episode.states[frames],
+        joint_pos=episode.joint_pos[frames], object_positions=episode.object_positions[frames],
+        segmentation=episode.segmentation[frames], actions=episode.actions[steps],
+        semantic_index=episode.semantic_index[steps], element_index=episode.element_index[steps],
+        movement_index=episode.movement_index[steps]))
+    train(run_config(tmp_path / "few", tmp_path / "run", steps=150))
     history = losses(tmp_path / "run")
     assert sum(history[-10:]) / 10 < 0.5 * sum(history[:5]) / 5, (history[:5], history[-10:])
 
@@ -185,3 +192,90 @@ def test_sigterm_saves_a_checkpoint_that_resumes(episode_dir, tmp_path):
 def test_bf16_autocast_trains_on_cpu(episode_dir, tmp_path):
     metrics = train(run_config(episode_dir, tmp_path / "bf16", steps=2, precision="bf16"))
     assert metrics["step"] == 2 and metrics["loss"] == metrics["loss"]  # finite, not NaN
+
+
+def test_scheduled_sampling_feeds_back_the_models_own_frames():
+    model = VPGO(CONFIGS["tiny"])
+    calls = []
+    model.encoder.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+    images, actions, _, _ = batch(2, 6)
+    torch.manual_seed(0)
+    forced = model(images, actions)["frames"]
+    assert calls == [12]  # teacher forcing: the true frames, encoded once
+    calls.clear()
+    torch.manual_seed(0)
+    fed_back = model(images, actions, own_frames=1.0)["frames"]
+    assert calls == [12, 2, 2, 2]  # and the model's own last prediction at each step after the context
+    assert torch.allclose(forced[:, :2], fed_back[:, :2]) and not torch.allclose(forced[:, 2:], fed_back[:, 2:])
+
+
+def test_skips_from_the_latest_frame_change_rollouts_after_the_first_frame():
+    torch.manual_seed(0)
+    last_context = VPGO(CONFIGS["tiny"]).eval()
+    latest = VPGO(replace(CONFIGS["tiny"], skips="latest")).eval()
+    latest.load_state_dict(last_context.state_dict())
+    images, actions, _, _ = batch(2, 5)
+    outputs = []
+    for model in (last_context, latest):
+        torch.manual_seed(1)
+        outputs.append(model.predict(images[:, :2], actions, 1))
+    assert torch.equal(outputs[0][:, :, 0], outputs[1][:, :, 0])
+    assert not torch.allclose(outputs[0][:, :, 1:], outputs[1][:, :, 1:])
+    with pytest.raises(ValueError, match="skips"):
+        VPGOConfig(skips="first")
+
+
+def test_change_weighted_loss_weighs_only_changed_pixels(episode_dir, tmp_path):
+    from vpgo.train import loss_terms, trained_length
+
+    model = VPGO(CONFIGS["tiny"])
+    images, actions, states, labels = batch(2, 5)
+    cfg = run_config(episode_dir, tmp_path, context=2, horizon=3)
+    moving = {"images": images, "actions": actions, "states": states, "labels": labels}
+    still = {**moving, "images": images[:, 1:2].expand_as(images).clone()}  # nothing changes after x_1
+    for data, differs in ((moving, True), (still, False)):
+        terms = []
+        for weight in (0.0, 5.0):
+            torch.manual_seed(0)
+            terms.append(loss_terms(model, data, replace(cfg, change_weight=weight)))
+        assert torch.equal(terms[0]["l1"], terms[1]["l1"])  # the plain L1 is logged either way
+        assert bool(terms[0]["loss"] != terms[1]["loss"]) == differs
+    curriculum = replace(cfg, horizon=30, curriculum=100)
+    assert [trained_length(curriculum, s) for s in (0, 50, 100, 500)] == [12, 22, 32, 32]
+
+
+def test_action_windows_start_two_frames_before_each_semantic_action(tmp_path):
+    from collect.dataset import EpisodeDataset
+    from collect.episode_file import write_episode
+    from collect.policies import grasp_episode
+    from sim import PandaHeapEnv
+
+    episode = grasp_episode(PandaHeapEnv(), seed=3, actions_per_episode=2)
+    write_episode(tmp_path / "episode_000000.hdf5", episode)
+    starts = [int(t) for t in range(len(episode.semantic_index))
+              if episode.semantic_index[t] >= 0 and (t == 0 or episode.semantic_index[t - 1] != episode.semantic_index[t])]
+    dataset = EpisodeDataset([tmp_path], "all", context=2, horizon=20, starts="action")
+    assert starts[0] == 1 and [w[1] for w in dataset.windows] == [s - 1 for s in starts]
+    second = dataset[1]
+    assert second["labels"][1].item() == episode.element_index[starts[1]]  # first movement after the context
+    whole = EpisodeDataset([tmp_path], "all", context=2, horizon=episode.length - 2, starts="action")
+    assert len(whole) == 1  # the second action has no room for so long a window: skipped
+
+
+def test_kl_stays_informative_after_a_tiny_run(episode_dir, tmp_path):
+    from torch.utils.data import DataLoader
+
+    from collect.dataset import EpisodeDataset
+    from vpgo.train import validate
+
+    train(run_config(episode_dir, tmp_path / "run", steps=12, batch_size=2, free_bits=2.0, windows="action",
+                     horizon=10, own_frames=0.5, change_weight=4.0, skips="latest"))
+    lines = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert all(line["kl"] > 0 for line in lines)
+    assert lines[-1]["kl_nats_per_frame"] > 0.1, lines[-1]  # not collapsed onto the prior (~0.01)
+    model = model_from_checkpoint(tmp_path / "run" / "final.pt")
+    assert model.cfg.skips == "latest"
+    windows = EpisodeDataset([episode_dir], "all", 2, 10, object_masks=True, starts="action")
+    scores = validate(model, DataLoader(windows, batch_size=2), 2, torch.device("cpu"), 2, samples=3)
+    assert scores["val_psnr_best_minus_average"] > 0  # samples differ
+    assert {"val_psnr_object_model", "val_psnr_object_copy_last_frame", "val_psnr_object_shuffled_actions"} <= set(scores)

@@ -6,7 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from vpgo.model import CONFIGS, ENCODERS
+from dataclasses import fields
+
+from vpgo.model import CONFIGS, ENCODERS, SKIPS
+
+
+def _defaults(config_class) -> dict:
+    return {f.name: f.default for f in fields(config_class)}
 
 
 def train_main(argv: list[str] | None = None) -> None:
@@ -34,13 +40,38 @@ def train_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--val-every", type=int, default=500)
     parser.add_argument("--val-windows", type=int, default=64, help="validation windows per evaluation")
     parser.add_argument("--cache", action="store_true", help="keep decoded episodes in memory")
+    from collect.dataset import WINDOW_STARTS
+    from vpgo.train import TrainConfig
+
+    default = _defaults(TrainConfig)
+    long = parser.add_argument_group("long horizons (off by default: the paper's training)")
+    long.add_argument("--windows", choices=WINDOW_STARTS, default=default["windows"],
+                      help="action: one window per semantic action, from the two frames before it")
+    long.add_argument("--curriculum", type=int, default=default["curriculum"],
+                      help="steps over which the trained horizon grows from 10 frames to --horizon")
+    long.add_argument("--skips", choices=SKIPS, default=None, help="decoder skips (default: the config's)")
+    long.add_argument("--own-frames", type=float, default=default["own_frames"],
+                      help="scheduled sampling: probability of feeding back the model's own prediction")
+    long.add_argument("--own-frames-ramp", type=int, default=default["own_frames_ramp"],
+                      help="steps over which --own-frames rises from 0")
+    long.add_argument("--change-weight", type=float, default=default["change_weight"],
+                      help="extra L1 weight of pixels that differ from the last context frame")
+    long.add_argument("--free-bits", type=float, default=default["free_bits"],
+                      help="nats per frame below which the KL is not pushed down")
+    long.add_argument("--val-samples", type=int, default=default["val_samples"],
+                      help="prior samples per validation window (logs best minus average)")
     args = parser.parse_args(argv)
+    if not 0 <= args.own_frames <= 1:
+        parser.error(f"--own-frames must be a probability in [0, 1], got {args.own_frames}")
+    if min(args.curriculum, args.own_frames_ramp, args.change_weight, args.free_bits) < 0 or args.val_samples < 1:
+        parser.error("--curriculum, --own-frames-ramp, --change-weight and --free-bits must be >= 0, "
+                     "--val-samples >= 1")
     if args.steps < 1 or args.batch_size < 1 or args.context < 1 or args.horizon < 1:
         parser.error("--steps, --batch-size, --context and --horizon must be at least 1")
 
     from collect.episode_file import EpisodeFileError
     from vpgo.checkpoint import CheckpointError
-    from vpgo.train import TrainConfig, TrainingDiverged, train
+    from vpgo.train import TrainingDiverged, train
 
     cfg = TrainConfig(data=tuple(args.data), out=args.out, config=args.config, encoder=args.encoder,
                       steps=args.steps, batch_size=args.batch_size, lr=args.lr, beta=args.beta,
@@ -48,7 +79,10 @@ def train_main(argv: list[str] | None = None) -> None:
                       device=args.device, precision=args.precision, compile=args.compile, workers=args.workers,
                       seed=args.seed, use_state=args.use_state, use_labels=args.use_labels,
                       checkpoint_every=args.checkpoint_every, val_every=args.val_every,
-                      val_windows=args.val_windows, cache=args.cache)
+                      val_windows=args.val_windows, cache=args.cache, windows=args.windows,
+                      curriculum=args.curriculum, skips=args.skips, own_frames=args.own_frames,
+                      own_frames_ramp=args.own_frames_ramp, change_weight=args.change_weight,
+                      free_bits=args.free_bits, val_samples=args.val_samples)
     try:
         metrics = train(cfg)
     except (CheckpointError, EpisodeFileError, TrainingDiverged, FileNotFoundError, ValueError) as error:
@@ -70,7 +104,7 @@ def evaluate_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     parser.add_argument("--context", type=int, default=2)
     parser.add_argument("--horizon", type=int, default=10)
-    parser.add_argument("--metrics", default="psnr,ssim,lpips,fvd", help="comma-separated subset")
+    parser.add_argument("--metrics", default="psnr,ssim,lpips,object_psnr,fvd", help="comma-separated subset")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--lpips-backbone", default=None,
                         help="torchvision ImageNet state dict for LPIPS (or $VPGO_LPIPS_BACKBONE)")

@@ -4,7 +4,8 @@ Frames (3, 48, 64) in [0, 1] are encoded by VGG-style conv3x3 blocks to a 3x4 fe
 map. At each step t the predictor ConvLSTM sees the encoding of x_{t-1}, the action
 a_{t-1} (one dense layer reshaped to 3x4), the latent z_t and optionally the robot
 state and the semantic element label, and the decoder (mirroring the encoder, with
-skip connections from the last context frame) outputs x_t through a sigmoid.
+skip connections from the last context frame, or with ``skips="latest"`` from the
+frame fed in, predicted ones included) outputs x_t through a sigmoid.
 
 z_t is spatial: (z_channels, 3, 4). The posterior q(z_t | x_{0:t}) is a ConvLSTM over
 the encodings of x_t and a_{t-1}; the learned prior p(z_t | x_{0:t-1}) a ConvLSTM
@@ -27,6 +28,7 @@ ENCODERS = {
     "vgg16_conv3_3": (2, 2, 3),
 }
 VGG_CHANNELS = (64, 128, 256, 512)
+SKIPS = ("last_context", "latest")
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,13 @@ class VPGOConfig:
     label_channels: int = 2
     image_size: tuple[int, int] = (48, 64)
     groups: int = 8  # GroupNorm groups (no BatchNorm: nothing changes between train and eval)
+    # Decoder skips from the last context frame (SVG's; the static scene is easy to copy) or
+    # from the latest frame fed in (in rollouts the model's own prediction).
+    skips: str = "last_context"
+
+    def __post_init__(self):
+        if self.skips not in SKIPS:
+            raise ValueError(f"skips must be one of {SKIPS}, got {self.skips!r}")
 
     @property
     def latent_size(self) -> tuple[int, int]:
@@ -203,11 +212,14 @@ class VPGO(nn.Module):
         return x, new_states
 
     def forward(self, images: torch.Tensor, actions: torch.Tensor, states: torch.Tensor | None = None,
-                labels: torch.Tensor | None = None, context: int = 2) -> dict[str, torch.Tensor]:
-        """Teacher-forced pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A).
+                labels: torch.Tensor | None = None, context: int = 2, own_frames: float = 0.0) -> dict[str, torch.Tensor]:
+        """Pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A).
 
-        Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1} from the
-        ground-truth x_0..x_{T-2}, and ``kl`` (B, T-1), KL(q || p) summed over z per step.
+        Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, and ``kl``
+        (B, T-1), KL(q || p) summed over z per step. After the context each sequence is fed,
+        with probability ``own_frames`` per step, the model's own last prediction instead of
+        the true frame (scheduled sampling; no gradient flows through the fed-back frame), else
+        the true one (teacher forcing, SVG-LP's).
         """
         b, t = images.shape[:2]
         encoded, skips_all = self.encoder(images.flatten(0, 1))
@@ -217,15 +229,20 @@ class VPGO(nn.Module):
         pred_states = [None, None]
         frames, kls = [], []
         for step in range(1, t):
-            if step <= context:  # skips from the last context frame, as in SVG
-                skips = [s[:, step - 1] for s in skips_all]
+            h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
+            if step > context and own_frames > 0:
+                own = (torch.rand(b, device=images.device) < own_frames).view(b, 1, 1, 1)
+                h_own, skips_own = self.encoder(frames[-1].detach())
+                h_prev = torch.where(own, h_own, h_prev)
+                fed_skips = [torch.where(own, o, s) for o, s in zip(skips_own, fed_skips)]
+            if step <= context or self.cfg.skips == "latest":
+                skips = fed_skips
             conditioning = self._conditioning(actions[:, step - 1], None if states is None else states[:, step - 1],
                                               None if labels is None else labels[:, step - 1])
             mu_q, logvar_q, post_state = self.posterior(torch.cat([encoded[:, step], conditioning[0]], 1), post_state)
-            mu_p, logvar_p, prior_state = self.prior(torch.cat([encoded[:, step - 1], conditioning[0]], 1),
-                                                     prior_state)
+            mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
-            h, pred_states = self._predict_frame(encoded[:, step - 1], conditioning, z, pred_states)
+            h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
             frames.append(self.decoder(h, skips))
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
@@ -262,7 +279,9 @@ class VPGO(nn.Module):
                 continue
             frame = self.decoder(h, skips)
             outputs.append(frame)
-            h_prev = self.encoder(frame)[0]
+            h_prev, latest = self.encoder(frame)
+            if self.cfg.skips == "latest":
+                skips = latest
         return torch.stack(outputs, 1).view(b, samples, horizon, *outputs[0].shape[1:])
 
     def config_dict(self) -> dict:

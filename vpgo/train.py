@@ -7,6 +7,16 @@ normalisation beta keeps its meaning across image and batch sizes, and beta = b
 (the Laplace scale) gives the per-pixel ELBO. beta = 1 is about SVG's 1e-4 (KL
 summed, MSE per pixel) at 48x64. The predictor is fed ground-truth frames at every
 step during training (SVG-LP's teacher forcing); generation feeds back its own.
+
+Options for the planner's long horizons, each off by default (the paper's training):
+``windows="action"`` (one window per semantic action, see ``EpisodeDataset``) with a
+``curriculum`` that grows the trained horizon from 10 frames to ``horizon`` over that
+many steps; ``own_frames`` (scheduled sampling: after the context, each step feeds the
+model's own last prediction with this probability, ramped up from 0 over
+``own_frames_ramp`` steps); ``change_weight`` (pixels where the true frame differs
+from the last context frame weigh 1 + change_weight in the L1, normalised by the mean
+weight); ``free_bits`` (nats per frame: the KL of a step counts at least this much, so
+the latent is not pushed to carry nothing); the model's ``skips``.
 """
 
 from __future__ import annotations
@@ -28,7 +38,7 @@ from tqdm import tqdm
 from collect.dataset import EpisodeDataset
 from collect.files import atomic_write
 from vpgo.checkpoint import check_same_config, load_checkpoint, save_checkpoint
-from vpgo.metrics import psnr
+from vpgo.metrics import masked_psnr, psnr
 from vpgo.model import CONFIGS, VPGO, VPGOConfig
 
 
@@ -59,6 +69,14 @@ class TrainConfig:
     use_state: bool = False
     use_labels: bool = False
     encoder: str | None = None  # override the named config's encoder (ablation A2)
+    skips: str | None = None  # override the named config's decoder skips: last_context | latest
+    windows: str = "any"  # any | action: one window per semantic action
+    curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
+    own_frames: float = 0.0  # scheduled sampling: probability of feeding the model's own prediction
+    own_frames_ramp: int = 0  # steps over which that probability rises from 0
+    change_weight: float = 0.0  # extra L1 weight of pixels that differ from the last context frame
+    free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
+    val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
     progress: bool = True
 
@@ -69,6 +87,8 @@ class TrainConfig:
         changes = {"use_state": self.use_state, "use_labels": self.use_labels, "n_labels": len(ELEMENT_VOCABULARY)}
         if self.encoder:
             changes["encoder"] = self.encoder
+        if self.skips:
+            changes["skips"] = self.skips
         return VPGOConfig(**{**asdict(base), **changes})
 
 
@@ -91,35 +111,81 @@ def open_metrics_log(path: Path, step: int) -> TextIO:
     return open(path, "a")
 
 
-def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig) -> dict[str, torch.Tensor]:
-    images = batch["images"]
-    out = model(images, batch["actions"], batch["states"], batch["labels"], context=cfg.context)
+CHANGED = 0.05  # a pixel has changed when a channel differs from the last context frame by this much
+
+
+def ramp(step: int, steps: int) -> float:
+    """0 -> 1 linearly over ``steps`` (1 at once when steps is 0)."""
+    return 1.0 if steps <= 0 else min(1.0, step / steps)
+
+
+def trained_length(cfg: TrainConfig, step: int) -> int:
+    """Frames of the window trained at ``step``: the curriculum's horizon plus the context."""
+    short = min(10, cfg.horizon)
+    return cfg.context + short + round((cfg.horizon - short) * ramp(step, cfg.curriculum))
+
+
+def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int = 0) -> dict[str, torch.Tensor]:
+    length = trained_length(cfg, step)
+    images = batch["images"][:, :length]
+    labels = batch["labels"][:, : length - 1]
+    out = model(images, batch["actions"][:, : length - 1], batch["states"][:, :length], labels,
+                context=cfg.context, own_frames=cfg.own_frames * ramp(step, cfg.own_frames_ramp))
     target = images[:, 1:]
-    reconstruction = (out["frames"].float() - target).abs().mean()
-    kl = out["kl"].float().mean() / target[0, 0].numel()
-    return {"loss": reconstruction + cfg.beta * kl, "l1": reconstruction, "kl": kl}
+    error = (out["frames"].float() - target).abs()
+    plain = error.mean()
+    if cfg.change_weight:
+        changed = (target - images[:, cfg.context - 1: cfg.context]).abs().amax(2, keepdim=True) > CHANGED
+        weight = 1.0 + cfg.change_weight * changed.float()
+        reconstruction = (error * weight).mean() / weight.mean()
+    else:
+        reconstruction = plain
+    kl_per_frame = out["kl"].float().mean(0)  # (T - 1,) nats, batch mean
+    kl = kl_per_frame.mean() / target[0, 0].numel()
+    penalised = kl_per_frame.clamp(min=cfg.free_bits).mean() / target[0, 0].numel()
+    return {"loss": reconstruction + cfg.beta * penalised, "l1": plain, "kl": kl,
+            "kl_nats_per_frame": kl_per_frame.mean()}
 
 
 @torch.no_grad()
-def validate(model: VPGO, loader: DataLoader, context: int, device: torch.device, limit: int) -> dict[str, float]:
-    """Mean PSNR over the predicted frames: one prior sample, copy-last-frame, and shuffled actions."""
+def validate(model: VPGO, loader: DataLoader, context: int, device: torch.device, limit: int,
+             samples: int) -> dict[str, float]:
+    """Validation PSNR over the predicted frames: the mean and best of ``samples`` prior samples,
+    copy-last-frame and shuffled actions; and the same inside the moving objects' masks."""
     model.eval()
-    sums, count = {"model": 0.0, "copy_last_frame": 0.0, "shuffled_actions": 0.0}, 0
+    sums: dict[str, float] = {}
+    count = 0
+
+    def add(name: str, values: torch.Tensor) -> None:
+        finite = values[torch.isfinite(values)]
+        total, n = sums.get(name, (0.0, 0))
+        sums[name] = (total + finite.sum().item(), n + len(finite))
+
     for batch in loader:
         images, actions = batch["images"].to(device), batch["actions"].to(device)
         states = batch["states"].to(device)[:, :context]
-        labels = batch["labels"].to(device)
+        labels, mask = batch["labels"].to(device), batch["object_mask"].to(device)[:, context:]
         future = images[:, context:]
-        predicted = model.predict(images[:, :context], actions, 1, states, labels)[:, 0]
+        predicted = model.predict(images[:, :context], actions, samples, states, labels)
         shuffled = model.predict(images[:, :context], actions.roll(1, dims=0), 1, states, labels)[:, 0]
         last = images[:, context - 1: context].expand_as(future)
-        for name, frames in (("model", predicted), ("copy_last_frame", last), ("shuffled_actions", shuffled)):
-            sums[name] += psnr(frames, future).mean(dim=1).sum().item()
+        per_sample = psnr(predicted, future[:, None]).mean(2)  # (B, samples)
+        add("model", per_sample.mean(1))
+        add("model_best", per_sample.amax(1))
+        for name, frames in (("copy_last_frame", last), ("shuffled_actions", shuffled)):
+            add(name, psnr(frames, future).mean(1))
+        object_psnr = masked_psnr(predicted, future[:, None], mask[:, None].expand(-1, samples, -1, -1, -1))
+        add("object_model", object_psnr.nanmean(2).mean(1))
+        for name, frames in (("object_copy_last_frame", last), ("object_shuffled_actions", shuffled)):
+            add(name, masked_psnr(frames, future, mask).nanmean(1))
         count += len(images)
         if count >= limit:
             break
     model.train()
-    return {f"val_psnr_{k}": v / max(count, 1) for k, v in sums.items()}
+    result = {f"val_psnr_{k}": total / n for k, (total, n) in sums.items() if n}
+    if "val_psnr_model_best" in result:
+        result["val_psnr_best_minus_average"] = result["val_psnr_model_best"] - result["val_psnr_model"]
+    return result
 
 
 def _distributed() -> tuple[int, int, int]:
@@ -148,8 +214,9 @@ def train(cfg: TrainConfig) -> dict:
     torch.manual_seed(cfg.seed + rank)
 
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
-                               cache=cfg.cache)
-    val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size)
+                               cache=cfg.cache, starts=cfg.windows)
+    val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
+                             object_masks=True, starts=cfg.windows)
     if len(train_set) < cfg.batch_size * world:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
@@ -223,7 +290,7 @@ def train(cfg: TrainConfig) -> dict:
             for batch in loader:
                 batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
                 with torch.autocast(device.type, dtype=autocast_dtype, enabled=autocast_dtype is not None):
-                    terms = loss_terms(forward_net, batch, cfg)
+                    terms = loss_terms(forward_net, batch, cfg, step)
                 if not torch.isfinite(terms["loss"]):
                     raise TrainingDiverged(
                         f"loss became {terms['loss'].item()} at step {step + 1}; stopped without saving. "
@@ -246,7 +313,8 @@ def train(cfg: TrainConfig) -> dict:
                                "samples_per_s": (step - start_step) * cfg.batch_size * world / elapsed}
                     bar.set_postfix(loss=f"{metrics['loss']:.4f}", l1=f"{metrics['l1']:.4f}")
                 if main and val_set.windows and (step % cfg.val_every == 0 or step == cfg.steps):
-                    metrics.update(validate(model, val_loader, cfg.context, device, cfg.val_windows))
+                    metrics.update(validate(model, val_loader, cfg.context, device, cfg.val_windows,
+                                            cfg.val_samples))
                 if main and metrics.get("step") == step:
                     log.write(json.dumps(metrics) + "\n")
                     log.flush()
