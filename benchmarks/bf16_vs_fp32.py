@@ -34,7 +34,7 @@ def training_step(model: VPGO, optimizer: torch.optim.Optimizer, images, actions
     loss.backward()
     grad = torch.nn.utils.clip_grad_norm_(model.parameters(), 1e9)
     optimizer.step()
-    return float(loss), float(grad)
+    return loss.item(), grad.item()
 
 
 def measure(config: str, batch: int, frames: int, repeats: int) -> dict:
