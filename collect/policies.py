@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from collect.episode import RANDOM_ELEMENT, Episode, EpisodeRecorder, GraspRecord
 from collect.grasp_sampler import SamplerConfig, object_at, sample_grasp
-from collections.abc import Callable
-
 from collect.hierarchy import (CLOSED, MAX_REST_EXTENSION, REST_SPEED, Movement, SemanticAction,
                                decompose, still_movements)
 from sim.env import PandaHeapEnv
