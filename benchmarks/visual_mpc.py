@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import imageio.v3 as iio  # noqa: E402
 
+from collect.files import recorded_path  # noqa: E402
 from machine import machine as describe_machine  # noqa: E402
 from planner.cost import COSTS  # noqa: E402
 from planner.goals import action_from_json, judge, make_goal, run_semantic_action, start_episode  # noqa: E402
@@ -172,7 +173,7 @@ def main() -> None:
 
     machine = describe_machine()
     command = "python benchmarks/visual_mpc.py " + " ".join(sys.argv[1:])
-    text = [f"Visual MPC on {args.tasks} make-goal tasks (seeds {seeds[0]}-{seeds[-1]}), model `{checkpoint}`, "
+    text = [f"Visual MPC on {args.tasks} make-goal tasks (seeds {seeds[0]}-{seeds[-1]}), model `{recorded_path(checkpoint)}`, "
             f"{machine}. Command: `{command}`", "", table(rows, planners)]
     if budget_rows:
         text += ["", "| optimiser | samples | rollouts per replan | predicted cost (mean over tasks) |", "|---|---|---|---|"]
@@ -184,7 +185,7 @@ def main() -> None:
     print("\n".join(text))
     (out / "summary.md").write_text("\n".join(text) + "\n")
     (out / "summary.json").write_text(json.dumps({"command": command, "machine": machine,
-                                                  "checkpoint": str(checkpoint), "rows": rows,
+                                                  "checkpoint": recorded_path(checkpoint), "rows": rows,
                                                   "optimiser_budgets": budget_rows}, indent=1))
 
 

@@ -1,4 +1,5 @@
-"""Atomic file writes: a partial file is never visible under its final name."""
+"""Atomic file writes (a partial file is never visible under its final name) and paths as
+results record them."""
 
 from __future__ import annotations
 
@@ -29,3 +30,15 @@ def atomic_write(path: str | Path) -> Iterator[Path]:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+
+
+def recorded_path(path: str | Path | None) -> str | None:
+    """``path`` as results record it: relative to the repository when inside it, so committed
+    results do not name the machine that made them."""
+    if path is None:
+        return None
+    resolved = Path(path).resolve()
+    return str(resolved.relative_to(REPOSITORY)) if resolved.is_relative_to(REPOSITORY) else str(path)

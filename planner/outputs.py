@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from collect.files import atomic_write
+from collect.files import atomic_write, recorded_path
 from planner.mpc import Trajectory
 from sim.media import contact_sheet, upscale, write_gif, write_png
 
@@ -30,7 +30,7 @@ def write_run(out: str | Path, trajectory: Trajectory, goal: np.ndarray, result:
 
 
 def summary(trajectory: Trajectory, planner: str, seed: int, checkpoint: str | None, success: dict | None) -> dict:
-    return {"planner": planner, "seed": seed, "checkpoint": checkpoint, "steps": len(trajectory.actions) - 1,
+    return {"planner": planner, "seed": seed, "checkpoint": recorded_path(checkpoint), "steps": len(trajectory.actions) - 1,
             "stop_reason": trajectory.stop_reason, "cost_per_step": trajectory.costs,
             "initial_cost": trajectory.costs[0], "final_cost": trajectory.costs[-1],
             "planning_seconds_per_replan": trajectory.plan_seconds, "rollouts_per_replan": trajectory.rollouts,

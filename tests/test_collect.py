@@ -252,3 +252,10 @@ def test_jpeg_episode_files_read_back(episode_dir, tmp_path):
     assert np.abs(back.rgb.astype(int) - original.rgb).mean() < 6  # lossy, same pictures
     assert np.array_equal(back.actions, original.actions)
     assert len(EpisodeDataset([tmp_path], split="all")) == original.length - 11
+
+
+def test_recorded_paths_are_relative_to_the_repository_inside_it(tmp_path):
+    from collect.files import REPOSITORY, recorded_path
+
+    assert recorded_path(REPOSITORY / "vpgo" / "weights" / "x.pt") == "vpgo/weights/x.pt"
+    assert recorded_path(tmp_path / "x.pt") == str(tmp_path / "x.pt") and recorded_path(None) is None

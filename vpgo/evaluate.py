@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from collect.dataset import EpisodeDataset
 from collect.episode import ELEMENT_VOCABULARY
+from collect.files import recorded_path
 from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
 from vpgo.metrics import (LPIPS, MIN_FRAMES, RESIZE_METHOD, MetricUnavailable, frechet_distance, i3d_features,
                           load_i3d, masked_psnr, psnr, ssim)
@@ -249,7 +250,7 @@ def evaluate(cfg: EvalConfig) -> dict:
             results[variant]["fvd"] = fvd_over_samples(np.concatenate(features["real"]),
                                                        np.concatenate(features[variant]), cfg.fvd_batch)
     protocol = {
-        "checkpoint": str(cfg.checkpoint), "model_config": payload["model_config"],
+        "checkpoint": recorded_path(cfg.checkpoint), "model_config": payload["model_config"],
         "trained_steps": payload.get("step"), "data": list(cfg.data), "split": cfg.split,
         "sequences": len(items), "windows_available": len(dataset),
         "episodes": len({dataset.windows[int(i)][0] for i in chosen}), "samples": cfg.samples,
@@ -258,7 +259,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "ssim": "per frame, 11x11 Gaussian window sigma 1.5, K1 0.01, K2 0.03, data range 1.0, valid region",
         "lpips": metrics.lpips.describe() if metrics.lpips is not None else None,
         "fvd": None if metrics.i3d is None else {
-            "network": "I3D Kinetics-400 logits (400-d, averaged over time)", "weights": str(metrics.i3d_path),
+            "network": "I3D Kinetics-400 logits (400-d, averaged over time)", "weights": recorded_path(metrics.i3d_path),
             "resize": RESIZE_METHOD, "frames": cfg.context + cfg.horizon, "batch": min(cfg.fvd_batch, len(items)),
             "generated_per_sequence": fvd_k, "real_videos": len(items), "generated_videos": len(items) * fvd_k},
         "best_of_n": "per metric, the sample with the best time-averaged score of each sequence",
