@@ -92,5 +92,6 @@ class EpisodeRecorder:
             rgb=stack("rgb"), depth=stack("depth"), states=stack("ee_state"), joint_pos=stack("joint_pos"),
             actions=np.array(self.actions).reshape(-1, 5), semantic_index=labels[:, 0],
             element_index=labels[:, 1], movement_index=labels[:, 2], object_names=self.object_names,
-            object_positions=stack("objects"), segmentation=stack("segmentation"), camera_intrinsics=env.camera_intrinsics(h, w).matrix(),
+            object_positions=stack("objects"), segmentation=stack("segmentation"),
+            camera_intrinsics=env.camera_intrinsics(h, w).matrix(),
             camera_extrinsics=extrinsics, seed=self.seed, policy=self.policy, grasps=self.grasps)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -58,8 +58,7 @@ def perform(env: PandaHeapEnv, movements: list[Movement], step: Callable[[Moveme
         if not len(now) or np.linalg.norm(now - before, axis=1).max() / period < REST_SPEED:
             break
         before = now
-        extra = Movement(np.append(np.zeros(4), last.action[4]), last.semantic_index, last.element_index,
-                         last.element, done[-1].movement_index + 1, until_rest=True)
+        extra = replace(last, action=last.action.copy(), movement_index=done[-1].movement_index + 1)
         step(extra)
         done.append(extra)
     return done

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from collect.dataset import EpisodeDataset
+from collect.hierarchy import STILL_ACTION
 from planner.goals import action_from_json, judge, run_semantic_action, start_episode
 from sim import PandaHeapEnv
 from vpgo.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint, model_from_checkpoint
@@ -46,7 +47,7 @@ def test_example_goal_is_reachable_and_recorded_with_the_arm_back_and_the_heap_a
     assert np.array_equal(frames[-1], goal_image) and len(frames) + 1 == goal["steps"]
     np.testing.assert_allclose(env.ee_state()[:3], start_tcp, atol=0.015)  # the arm is back, clear of the box
     before = np.array([s.position for s in env.object_states()])
-    env.step(np.array([0, 0, 0, 0, -1.0]))
+    env.step(np.array(STILL_ACTION))
     after = np.array([s.position for s in env.object_states()])
     assert np.linalg.norm(after - before, axis=1).max() / env.config.control_period < 0.01  # at rest
     assert judge(env, goal)["success"]
