@@ -9,6 +9,7 @@ import pytest
 from collect.episode import ELEMENT_VOCABULARY
 from vpgo.evaluate import EvalConfig, evaluate, phase_of_labels, summarise_frame_metric
 from vpgo.metrics.i3d import installed_weights_path
+from vpgo.metrics.lpips import default_backbone_path
 
 
 def test_best_of_n_is_chosen_by_time_average_per_metric():
@@ -59,6 +60,7 @@ def run_config(checkpoint, data, out, **changes):
 def test_evaluate_writes_the_report_with_baselines_phases_and_fvd(tiny_checkpoint, episode_dir, tmp_path,
                                                                   monkeypatch):
     monkeypatch.delenv("VPGO_LPIPS_BACKBONE", raising=False)
+    lpips_installed = default_backbone_path("alex") is not None
     report = evaluate(run_config(tiny_checkpoint, episode_dir, tmp_path / "r"))
     out = tmp_path / "r"
     for name in ("report.md", "metrics.json", "psnr_vs_horizon.png", "ssim_vs_horizon.png", "predictions.png",
@@ -66,7 +68,8 @@ def test_evaluate_writes_the_report_with_baselines_phases_and_fvd(tiny_checkpoin
         assert (out / name).stat().st_size > 0, name
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["protocol"]["sequences"] == 3 and saved["protocol"]["samples"] == 3
-    assert "lpips" in saved["protocol"]["unavailable"] and "lpips" not in saved["results"]["model"]
+    assert ("lpips" in saved["results"]["model"]) == lpips_installed
+    assert ("lpips" in saved["protocol"]["unavailable"]) != lpips_installed
     fvd = saved["protocol"]["fvd"]
     assert fvd["frames"] == 12 and fvd["generated_videos"] == 3 and "bilinear" in fvd["resize"]
     model = report["results"]["model"]
@@ -76,12 +79,19 @@ def test_evaluate_writes_the_report_with_baselines_phases_and_fvd(tiny_checkpoin
     assert copy["best"] == copy["average"]  # one deterministic "sample"
     assert model["psnr"]["best"]["mean"] >= model["psnr"]["average"]["mean"]
     text = (out / "report.md").read_text()
-    assert "copy last frame" in text and "final goal" in text and "LPIPS not reported" in text
+    assert "copy last frame" in text and "final goal" in text
+    assert ("LPIPS best" in text) == lpips_installed and ("LPIPS not reported" in text) != lpips_installed
+    if lpips_installed:
+        lpips = model["lpips"]
+        assert 0 < lpips["best"]["mean"] <= lpips["average"]["mean"]  # lower is better
     assert "object PSNR (dB) best" in text and model["object_psnr"]["average"]["n"] >= 1
 
     # Deterministic given the seed: the same sequences and samples without FVD give the same PSNR.
-    again = evaluate(run_config(tiny_checkpoint, episode_dir, tmp_path / "again", metrics=("psnr",)))
+    # Without LPIPS weights the report says why instead of showing a number.
+    monkeypatch.setattr("vpgo.metrics.lpips.package_file", lambda package, relative: None)
+    again = evaluate(run_config(tiny_checkpoint, episode_dir, tmp_path / "again", metrics=("psnr", "lpips")))
     assert again["results"]["model"]["psnr"]["per_frame"] == model["psnr"]["per_frame"]
+    assert "LPIPS not reported: LPIPS unavailable" in (tmp_path / "again" / "report.md").read_text()
 
 
 def test_evaluate_vpgo_cli_errors(tiny_checkpoint, episode_dir, tmp_path):
