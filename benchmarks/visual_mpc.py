@@ -3,9 +3,13 @@
     python benchmarks/visual_mpc.py --out outputs/bench_mpc [--checkpoint CKPT]
 
 Tasks are make-goal's from seeds 1000.. (20 by default). For every task it runs the
-planners named by --planners in the same process and run, plus the two baselines:
-``random`` (actions from the planners' initial distribution, no model) and ``oracle``
-(the scripted semantic action that made the goal: the upper bound). It prints and
+planners named by --planners in the same process and run, plus three baselines:
+``random`` (actions from the planners' initial distribution, no model), ``oracle``
+(the scripted semantic action that made the goal: the upper bound) and
+``oracle-perturbed`` (that action with its grasp point and target each moved 1 cm in
+a seeded random direction: the task's tolerance). Planner names: ``semantic``
+(goal-image proposals + model), ``semantic-uniform`` (uniform proposals + model),
+``proposals`` (the goal image's central proposal, no model), ``cem``, ``icem``. It prints and
 writes success rate, the moved object's final error, planning time per replanning and
 model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comparison
 at equal final cost: both optimisers on the same first planning problem of each task
@@ -29,12 +33,12 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import imageio.v3 as iio  # noqa: E402
-
 from collect.files import recorded_path  # noqa: E402
+from collect.hierarchy import SemanticAction  # noqa: E402
 from machine import machine as describe_machine  # noqa: E402
 from planner.cost import COSTS  # noqa: E402
-from planner.goals import action_from_json, judge, make_goal, run_semantic_action, start_episode  # noqa: E402
+from planner.goals import (judge, make_goal, perturbed_action, read_goal_image, read_goal_json,  # noqa: E402
+                           run_semantic_action, start_episode)
 from planner.mpc import MPCConfig, VisualMPC  # noqa: E402
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem  # noqa: E402
 from planner.run import load_planning_model  # noqa: E402
@@ -46,22 +50,22 @@ def goals(env: PandaHeapEnv, out: Path, seeds: list[int]) -> dict[int, tuple[Pat
     made = {}
     for seed in tqdm(seeds, desc="goals", unit="task"):
         path = out / "goals" / str(seed) / "goal.png"
-        if path.is_file() and path.with_name("goal.json").is_file():
-            made[seed] = (path, json.loads(path.with_name("goal.json").read_text()))
-        else:
-            made[seed] = (path, make_goal(env, seed, path))
+        goal = read_goal_json(path) if path.is_file() else None
+        made[seed] = (path, goal if goal is not None else make_goal(env, seed, path))
     return made
 
 
 def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConfig) -> dict:
     """One task with ``planner`` (a label: oracle, or cfg.planner with a variant suffix)."""
     started = time.perf_counter()
-    if planner == "oracle":
+    if planner.startswith("oracle"):
+        action = SemanticAction.from_json(goal["action"])
         start_episode(env, goal["seed"])
-        run_semantic_action(env, action_from_json(goal["action"]))
-        plan_seconds, rollouts, steps = [], [], goal["steps"] - 1
+        frames = run_semantic_action(env, action if planner == "oracle" else perturbed_action(action, goal["seed"]))
+        plan_seconds, rollouts, steps = [], [], len(frames)
     else:
-        trajectory = VisualMPC(env, model, iio.imread(goal_path), cfg).run(goal["seed"])
+        image = read_goal_image(goal_path, env.config.image_size)
+        trajectory = VisualMPC(env, model, image, cfg).run(goal["seed"])
         plan_seconds, rollouts, steps = trajectory.plan_seconds, trajectory.rollouts, len(trajectory.actions) - 1
     verdict = judge(env, goal)
     return {"planner": planner, "seed": goal["seed"], "success": verdict["success"],
@@ -72,7 +76,7 @@ def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConf
 
 def optimiser_budgets(env, model, goal_path: Path, goal: dict, cfg: MPCConfig, budgets: list[int]) -> list[dict]:
     """CEM and iCEM on the first planning problem of a task: predicted cost reached per budget."""
-    mpc = VisualMPC(env, model, iio.imread(goal_path), cfg)
+    mpc = VisualMPC(env, model, read_goal_image(goal_path, env.config.image_size), cfg)
     frames, actions = start_episode(env, goal["seed"])
 
     def score(candidates):
@@ -114,13 +118,14 @@ def main() -> None:
     parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped model)")
     parser.add_argument("--out", default="outputs/bench_visual_mpc")
     parser.add_argument("--tasks", type=int, default=20, help="goal tasks, seeds 1000 ..")
-    parser.add_argument("--planners", default="semantic,cem,icem",
-                        help="comma-separated: cem, icem, semantic, semantic-replan; random and oracle always run")
+    parser.add_argument("--planners", default="semantic,semantic-uniform,proposals,cem,icem",
+                        help="comma-separated: semantic, semantic-uniform, semantic-replan, proposals, cem, icem; "
+                             "random, oracle and oracle-perturbed always run")
     parser.add_argument("--sequence-tasks", type=int, default=None,
                         help="run cem/icem on only the first N tasks (they cost far more per task)")
     parser.add_argument("--sequence-samples", type=int, default=None, help="cem/icem samples (default 200)")
-    parser.add_argument("--max-steps", type=int, default=40)
-    parser.add_argument("--cost", choices=COSTS, default="l2", help="the planners' goal cost")
+    parser.add_argument("--max-steps", type=int, default=MPCConfig.max_steps)
+    parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost, help="the planners' goal cost")
     parser.add_argument("--replan-after", default="lift",
                         help="elements after which the planner 'semantic-replan' replans the target")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
@@ -136,7 +141,7 @@ def main() -> None:
                       icem=replace(cfg.icem, samples=args.sequence_samples))
     seeds = list(range(1000, 1000 + args.tasks))
     tasks = goals(env, out, seeds)
-    planners = [p for p in args.planners.split(",") if p] + ["random", "oracle"]
+    planners = [p for p in args.planners.split(",") if p] + ["random", "oracle", "oracle-perturbed"]
     jobs = [(p, s) for p in planners for s in seeds
             if p not in ("cem", "icem") or args.sequence_tasks is None or s < 1000 + args.sequence_tasks]
     rows = []
@@ -149,9 +154,11 @@ def main() -> None:
             if (planner, seed) in done:
                 rows.append(done[(planner, seed)])
                 continue
-            name = planner.removesuffix("-replan")
+            name = planner.removesuffix("-replan").removesuffix("-uniform")
             replan = parse_element_names(args.replan_after) if planner.endswith("-replan") else ()
-            planner_cfg = replace(cfg, planner=name, semantic=replace(cfg.semantic, replan_after=replan))
+            proposals = "uniform" if planner.endswith("-uniform") else cfg.semantic.proposals
+            planner_cfg = replace(cfg, planner=name, semantic=replace(cfg.semantic, replan_after=replan,
+                                                                      proposals=proposals))
             row = run_task(env, model, planner, *tasks[seed], planner_cfg)
             rows.append(row)
             log.write(json.dumps(row) + "\n")

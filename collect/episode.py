@@ -14,7 +14,7 @@ RANDOM_ELEMENT = "random"
 # Global label vocabulary: element_index in files indexes this tuple (-1: unlabelled).
 # New names go at the end, so that older files keep their indices.
 ELEMENT_VOCABULARY = ("approach", "grasp", "lift", "move", "drop", "hold", RANDOM_ELEMENT, STILL_ELEMENT,
-                      "retreat", "rest")
+                      "retreat", "rest", "lower")
 assert {n for kind in SEMANTIC_ACTIONS.values() for n in kind.element_names} <= set(ELEMENT_VOCABULARY)
 
 

@@ -18,10 +18,9 @@ import h5py
 import numpy as np
 
 from collect.episode import ELEMENT_VOCABULARY, Episode, GraspRecord
-from collect.files import atomic_write
+from collect.files import SOFTWARE_VERSION, atomic_write
 
 FILE_VERSION = "0.1.0"
-SOFTWARE_VERSION = "vpgo-foresight 0.1.0"
 ENCODINGS = ("png", "jpeg")
 
 

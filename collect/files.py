@@ -1,5 +1,5 @@
-"""Atomic file writes (a partial file is never visible under its final name) and paths as
-results record them."""
+"""Atomic file writes (a partial file is never visible under its final name), paths as
+results record them, and the software version files record."""
 
 from __future__ import annotations
 
@@ -7,7 +7,11 @@ import os
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
+from importlib.metadata import version
 from pathlib import Path
+
+PACKAGE = "vpgo-foresight"
+SOFTWARE_VERSION = f"{PACKAGE} {version(PACKAGE)}"  # from the installed package's metadata
 
 
 @contextmanager

@@ -16,10 +16,12 @@ faster than :data:`REST_SPEED`, at most :data:`MAX_REST_EXTENSION` more steps).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sim.env import PandaHeapEnv
 from sim.scripted import actions_to, gripper_command
 
 OPEN, CLOSED, PRESHAPE = "open", "closed", "preshape"
@@ -68,7 +70,8 @@ GRASP_AND_MOVE = SemanticActionType("grasp_and_move", (
     Element("grasp", "grasp", "at", PRESHAPE, movements=5, dwell=3, dwell_gripper=CLOSED),
     Element("lift", "grasp", "above", CLOSED, movements=5),
     Element("move", "target", "above", CLOSED, movements=6),
-    Element("drop", "target", "above", OPEN, movements=0, dwell=4),
+    Element("lower", "target", "at", CLOSED, movements=3),
+    Element("drop", "target", "at", OPEN, movements=0, dwell=4),
     Element("retreat", "start", "at", OPEN, movements=6),
     Element("rest", "start", "at", OPEN, movements=0, dwell=3, until_rest=True),
 ))
@@ -94,6 +97,17 @@ class SemanticAction:
     opening: float  # finger opening while approaching (m)
     approach_height: float = 0.10  # height of the "above" waypoints over their anchor (m)
     kind: SemanticActionType = GRASP_AND_MOVE
+
+    def to_json(self) -> dict:
+        return {"kind": self.kind.name, "grasp_point": list(map(float, self.grasp_point)), "yaw": float(self.yaw),
+                "target_point": list(map(float, self.target_point)), "opening": float(self.opening),
+                "approach_height": float(self.approach_height)}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "SemanticAction":
+        return cls(grasp_point=np.array(data["grasp_point"]), yaw=data["yaw"],
+                   target_point=np.array(data["target_point"]), opening=data["opening"],
+                   approach_height=data["approach_height"], kind=SEMANTIC_ACTIONS[data["kind"]])
 
 
 @dataclass(frozen=True)
@@ -148,3 +162,39 @@ def decompose(action: SemanticAction, start: np.ndarray, low: np.ndarray, high: 
         if element.movements > 0:
             pose = goal
     return movements, pose
+
+
+def elementary_movements(env: PandaHeapEnv, action: SemanticAction, semantic_index: int = 0) -> list[Movement]:
+    """The elementary movements of ``action`` from the environment's commanded pose."""
+    cfg = env.config
+    movements, _ = decompose(action, env.target, env.workspace_low, env.workspace_high, cfg.max_translation,
+                             cfg.max_rotation, 2 * env.finger_travel, semantic_index)
+    return movements
+
+
+def _object_centres(env: PandaHeapEnv) -> np.ndarray:
+    return np.array([s.position for s in env.object_states()]).reshape(-1, 3)
+
+
+def perform(env: PandaHeapEnv, movements: list[Movement], step: Callable[[Movement], object]) -> list[Movement]:
+    """Execute ``movements`` through ``step``; a last element marked ``until_rest`` goes on with
+    still steps while an object moves faster than ``REST_SPEED`` (at most ``MAX_REST_EXTENSION``).
+    Returns the movements executed."""
+    done, before = [], None
+    for movement in movements:
+        if movement.until_rest:
+            before = _object_centres(env)  # where the heap was before this step
+        step(movement)
+        done.append(movement)
+    if not movements or not movements[-1].until_rest:
+        return done
+    last, period = movements[-1], env.config.control_period
+    for _ in range(MAX_REST_EXTENSION):
+        now = _object_centres(env)
+        if not len(now) or np.linalg.norm(now - before, axis=1).max() / period < REST_SPEED:
+            break
+        before = now
+        extra = replace(last, action=last.action.copy(), movement_index=done[-1].movement_index + 1)
+        step(extra)
+        done.append(extra)
+    return done

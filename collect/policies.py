@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from collect.episode import RANDOM_ELEMENT, Episode, EpisodeRecorder, GraspRecord
 from collect.grasp_sampler import SamplerConfig, object_at, sample_grasp
-from collect.hierarchy import (CLOSED, MAX_REST_EXTENSION, REST_SPEED, Movement, SemanticAction,
-                               decompose, still_movements)
+from collect.hierarchy import CLOSED, Movement, SemanticAction, elementary_movements, perform, still_movements
 from sim.env import PandaHeapEnv
 
 LIFT_SUCCESS = 0.05  # an object counts as lifted this much above where it was (m)
@@ -28,51 +26,16 @@ class RandomPolicyConfig:
     open_above: float = 0.15  # ... and re-opens it on the way up
 
 
-def plan(env: PandaHeapEnv, action: SemanticAction, semantic_index: int = 0):
-    """Elementary movements of ``action`` from the environment's commanded pose."""
-    cfg = env.config
-    movements, _ = decompose(action, env.target, env.workspace_low, env.workspace_high, cfg.max_translation,
-                             cfg.max_rotation, 2 * env.finger_travel, semantic_index)
-    return movements
-
-
-def _object_centres(env: PandaHeapEnv) -> np.ndarray:
-    return np.array([s.position for s in env.object_states()]).reshape(-1, 3)
-
-
-def perform(env: PandaHeapEnv, movements: list[Movement], step: Callable[[Movement], object]) -> list[Movement]:
-    """Execute ``movements`` through ``step``; a last element marked ``until_rest`` goes on with
-    still steps while an object moves faster than ``REST_SPEED`` (at most ``MAX_REST_EXTENSION``).
-    Returns the movements executed."""
-    done, before = [], None
-    for movement in movements:
-        if movement.until_rest:
-            before = _object_centres(env)  # where the heap was before this step
-        step(movement)
-        done.append(movement)
-    if not movements or not movements[-1].until_rest:
-        return done
-    last, period = movements[-1], env.config.control_period
-    for _ in range(MAX_REST_EXTENSION):
-        now = _object_centres(env)
-        if not len(now) or np.linalg.norm(now - before, axis=1).max() / period < REST_SPEED:
-            break
-        before = now
-        extra = replace(last, action=last.action.copy(), movement_index=done[-1].movement_index + 1)
-        step(extra)
-        done.append(extra)
-    return done
-
-
 def execute(recorder: EpisodeRecorder, action: SemanticAction, semantic_index: int,
             sampler: SamplerConfig) -> GraspRecord:
-    """Run one semantic action and judge its grasp at the end of its last closed-gripper element."""
+    """Run one semantic action and judge its grasp at the end of its last closed-gripper element
+    that ends above its anchor (where the object is carried high, before any lowering)."""
     env = recorder.env
     surface = action.grasp_point + np.array([0.0, 0.0, sampler.grasp_depth])
     target_object = object_at(env, surface)
     heights = {s.name: s.position[2] for s in env.object_states()}
-    movements = plan(env, action, semantic_index)
-    closed = [i for i, e in enumerate(action.kind.elements) if e.gripper == CLOSED]
+    movements = elementary_movements(env, action, semantic_index)
+    closed = [i for i, e in enumerate(action.kind.elements) if e.gripper == CLOSED and e.height == "above"]
     judge_after = max(i for i, m in enumerate(movements) if m.element_index == closed[-1])
     lifted, success = 0.0, False
     first = len(recorder.actions)

@@ -6,8 +6,10 @@ import argparse
 import sys
 from dataclasses import replace
 
+from planner.cost import COSTS
+from planner.goals import SUCCESS_RADIUS, GoalError
 from planner.mpc import PLANNERS, MPCConfig
-from planner.semantic import parse_element_names
+from planner.semantic import PROPOSALS, parse_element_names
 
 
 def run_visual_mpc_main(argv: list[str] | None = None) -> None:
@@ -23,15 +25,17 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--replan-after", default="", metavar="ELEMENTS",
                         help="semantic: replan the target after these elements, e.g. lift (comma-separated)")
     parser.add_argument("--model-samples", type=int, default=1, help="model samples averaged per candidate")
-    parser.add_argument("--cost", choices=("l2", "l1", "feature"), default="l2")
-    parser.add_argument("--radius", type=float, default=0.04, help="success radius (m)")
+    parser.add_argument("--proposals", choices=PROPOSALS, default=MPCConfig().semantic.proposals,
+                        help="semantic: first-iteration grasp points and targets read from the goal image, "
+                             "or uniform")
+    parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost)
+    parser.add_argument("--radius", type=float, default=SUCCESS_RADIUS, help="success radius (m)")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     parser.add_argument("--out", required=True, help="output directory")
     args = parser.parse_args(argv)
     if args.max_steps < 1 or (args.samples is not None and args.samples < 2):
         parser.error("--max-steps must be at least 1 and --samples at least 2")
 
-    from planner.goals import GoalError
     from planner.predictor import ModelMismatch
     from planner.run import run_visual_mpc
     from vpgo.checkpoint import CheckpointError
@@ -40,7 +44,8 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
-                  semantic=replace(cfg.semantic, **semantic, replan_after=parse_element_names(args.replan_after)))
+                  semantic=replace(cfg.semantic, **semantic, proposals=args.proposals,
+                                   replan_after=parse_element_names(args.replan_after)))
     try:
         result = run_visual_mpc(args.goal, args.out, cfg, args.checkpoint, args.seed, args.device, args.radius)
     except (GoalError, CheckpointError, ModelMismatch, ValueError) as error:

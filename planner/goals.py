@@ -11,19 +11,20 @@ arm is back at its start pose and the heap is still.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from collect.files import atomic_write
 from collect.grasp_sampler import SamplerConfig, sample_grasp
-from collect.hierarchy import SEMANTIC_ACTIONS, SemanticAction, still_movements
-from collect.policies import perform, plan
+from collect.hierarchy import SemanticAction, elementary_movements, perform, still_movements
 from sim.env import PandaHeapEnv
 from sim.media import write_png
 
 SUCCESS_RADIUS = 0.04  # m
 MIN_DISPLACEMENT = 0.08  # a goal moves its object at least this far (m), twice the success radius
+PERTURBATION = 0.01  # m: how far the oracle-perturbed baseline moves the scripted grasp point and target
 
 
 class GoalError(ValueError):
@@ -43,24 +44,20 @@ def object_positions(env: PandaHeapEnv) -> dict[str, list[float]]:
     return {s.name: [float(v) for v in s.position] for s in env.object_states()}
 
 
-def action_to_json(action: SemanticAction) -> dict:
-    return {"kind": action.kind.name, "grasp_point": list(map(float, action.grasp_point)), "yaw": float(action.yaw),
-            "target_point": list(map(float, action.target_point)), "opening": float(action.opening),
-            "approach_height": float(action.approach_height)}
-
-
-def action_from_json(data: dict) -> SemanticAction:
-    return SemanticAction(grasp_point=np.array(data["grasp_point"]), yaw=data["yaw"],
-                          target_point=np.array(data["target_point"]), opening=data["opening"],
-                          approach_height=data["approach_height"], kind=SEMANTIC_ACTIONS[data["kind"]])
-
-
 def run_semantic_action(env: PandaHeapEnv, action: SemanticAction) -> list[np.ndarray]:
     """Execute ``action``'s elementary movements (its rest until the heap is still); the frames
     after each step."""
     frames = []
-    perform(env, plan(env, action), lambda m: frames.append(env.step(m.action).observation["rgb"]))
+    perform(env, elementary_movements(env, action), lambda m: frames.append(env.step(m.action).observation["rgb"]))
     return frames
+
+
+def perturbed_action(action: SemanticAction, seed: int, distance: float = PERTURBATION) -> SemanticAction:
+    """``action`` with its grasp point and its target each moved ``distance`` (m) horizontally,
+    in directions drawn from ``seed``: the oracle-perturbed baseline, the task's tolerance."""
+    angles = np.random.default_rng(seed).uniform(0, 2 * np.pi, 2)
+    shifts = distance * np.column_stack([np.cos(angles), np.sin(angles), np.zeros(2)])
+    return replace(action, grasp_point=action.grasp_point + shifts[0], target_point=action.target_point + shifts[1])
 
 
 def make_goal(env: PandaHeapEnv, seed: int, out: str | Path, attempts: int = 10,
@@ -86,7 +83,7 @@ def make_goal(env: PandaHeapEnv, seed: int, out: str | Path, attempts: int = 10,
     write_png(out, frames[-1])
     goal = {"seed": seed, "image": out.name, "image_size": list(env.config.image_size), "moved_object": moved,
             "displacement": displacement, "steps": len(frames) + 1, "attempt": attempt,
-            "object_positions": after, "start_positions": before, "action": action_to_json(action),
+            "object_positions": after, "start_positions": before, "action": action.to_json(),
             "made_by": f"make-goal --seed {seed}"}
     with atomic_write(goal_json_path(out)) as tmp:
         tmp.write_text(json.dumps(goal, indent=1))

@@ -3,9 +3,11 @@
 ``cem`` and ``icem`` plan ``plan_actions`` actions, each repeated ``repeat`` steps (the
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
 executes its movements (replanning the rest after the elements named in the planner's
-``replan_after``), then plans again while the budget allows and the observed cost
-keeps falling. ``random`` (a baseline) acts from the planners' initial
-action distribution without a model.
+``replan_after``), then plans the next from what still differs while the step budget
+lasts, the observed cost keeps falling (``action_patience``) and the best plan is
+predicted to end closer to the goal than staying still. Two baselines use no model:
+``proposals`` executes the goal image's most central proposal (see
+:mod:`planner.proposals`), ``random`` acts from the planners' initial action distribution.
 """
 
 from __future__ import annotations
@@ -16,15 +18,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from collect.hierarchy import SEMANTIC_ACTIONS
+from collect.hierarchy import SEMANTIC_ACTIONS, STILL_ACTION, Movement, perform
 from planner.cost import goal_cost
-from planner.goals import action_to_json, start_episode
+from planner.goals import start_episode
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
 from planner.predictor import Imagination
 from planner.semantic import SemanticPlan, SemanticPlanner, SemanticPlannerConfig
 from sim.env import PandaHeapEnv
 
-PLANNERS = ("cem", "icem", "semantic", "random")
+PLANNERS = ("cem", "icem", "semantic", "proposals", "random")
+MODEL_FREE = ("proposals", "random")  # baselines that predict nothing
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,7 @@ class MPCConfig:
     planner: str = "semantic"
     max_steps: int = 135  # environment steps after the still start: room for three grasp-and-moves of ~45
     patience: int = 10  # cem/icem stop when the observed cost has not improved for this many steps
+    action_patience: int = 2  # semantic stops when it has not improved for this many actions
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
@@ -80,6 +84,7 @@ class VisualMPC:
             raise ValueError(f"--replan-after must name elements of {cfg.semantic.kind} before its last, "
                              f"{', '.join(elements[:-1])}; got {', '.join(cfg.semantic.replan_after)}")
         self.env, self.model, self.cfg = env, model, cfg
+        self.goal_image = goal_image
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
         self.imagination = Imagination(model, samples=cfg.samples, device=device) if model is not None else None
         encoder = getattr(model, "encoder", None)
@@ -94,7 +99,7 @@ class VisualMPC:
         rng = np.random.default_rng(seed)
         torch.manual_seed(seed)  # the model's latent samples
         runner = {"cem": self._run_sequence, "icem": self._run_sequence, "semantic": self._run_semantic,
-                  "random": self._run_random}[self.cfg.planner]
+                  "proposals": self._run_semantic, "random": self._run_random}[self.cfg.planner]
         runner(trajectory, rng)
         return trajectory
 
@@ -145,40 +150,62 @@ class VisualMPC:
         trajectory.stop_reason = "step budget used"
 
     def _run_semantic(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
-        planner = SemanticPlanner(self.imagination, self.cost, self.cfg.semantic)
+        planner = SemanticPlanner(self.imagination, self.cost, self.cfg.semantic, goal_image=self.goal_image)
+        best, since_best = trajectory.costs[-1], 0
         while True:
-            result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng)
+            if self.cfg.planner == "proposals":
+                result = planner.central_proposal(self.env, trajectory.frames[-1])
+            else:
+                result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng)
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
                 return
-            before = trajectory.costs[-1]
+            if self.cfg.planner == "semantic" and result.cost >= self._still_cost(trajectory, len(result.movements)):
+                trajectory.stop_reason = "no plan is predicted to end closer to the goal than staying still"
+                return
             if not self._execute_semantic(trajectory, planner, result, rng):
                 trajectory.stop_reason = "step budget used"
                 return
-            if trajectory.costs[-1] >= before:
-                trajectory.stop_reason = "observed cost stopped improving"
+            if trajectory.costs[-1] < best - 1e-9:
+                best, since_best = trajectory.costs[-1], 0
+            else:
+                since_best += 1
+            if since_best >= self.cfg.action_patience:
+                trajectory.stop_reason = f"observed cost did not fall for {since_best} action(s)"
                 return
+
+    def _still_cost(self, trajectory: Trajectory, steps: int) -> float:
+        """Predicted cost of holding still for ``steps`` steps: what a plan must beat."""
+        still = np.tile(np.asarray(STILL_ACTION), (1, steps, 1))
+        predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions), still)
+        return float(self.cost(predicted)[0])
 
     def _execute_semantic(self, trajectory: Trajectory, planner: SemanticPlanner, result: SemanticPlan,
                           rng: np.random.Generator) -> bool:
         """Execute one semantic action, replanning its rest after the elements named in
-        ``replan_after``; False (having stopped before a plan) when the step budget is short."""
+        ``replan_after``, its rest extended while the heap moves (as in collection); False
+        (having stopped before a plan) when the step budget is short."""
         names = result.action.kind.element_names
         while True:
             if len(result.movements) > self.cfg.max_steps - (len(trajectory.actions) - 1):
                 return False
             trajectory.plan_seconds.append(result.seconds)
             trajectory.rollouts.append(result.rollouts)
-            trajectory.semantic_actions.append({**action_to_json(result.action), "from_element": result.from_element,
+            trajectory.semantic_actions.append({**result.action.to_json(), "from_element": result.from_element,
                                                 "predicted_cost": result.cost,
                                                 "costs_per_iteration": result.costs_per_iteration})
             pause = next((k for k in range(result.from_element, len(names) - 1)
                           if names[k] in self.cfg.semantic.replan_after), None)
             now = names[result.from_element: len(names) if pause is None else pause + 1]
-            for movement, predicted in zip(result.movements, result.predicted):
-                if movement.element not in now:
-                    break
-                self._act(trajectory, movement.action, _uint8(predicted))
+            count = next((k for k, m in enumerate(result.movements) if m.element not in now), len(result.movements))
+            predicted = [] if result.predicted is None else [_uint8(p) for p in result.predicted[:count]]
+
+            def act(movement: Movement) -> None:
+                k = len(trajectory.actions) - first
+                self._act(trajectory, movement.action, predicted[k] if k < len(predicted) else None)
+
+            first = len(trajectory.actions)
+            perform(self.env, result.movements[:count], act)
             if pause is None:
                 return True
             result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng, result.action, pause + 1)

@@ -8,7 +8,7 @@ from pathlib import Path
 import torch
 
 from planner.goals import SUCCESS_RADIUS, judge, read_goal_image, read_goal_json
-from planner.mpc import MPCConfig, VisualMPC
+from planner.mpc import MODEL_FREE, MPCConfig, VisualMPC
 from planner.outputs import summary, write_run
 from planner.predictor import check_model_fits
 from sim.env import EnvConfig, PandaHeapEnv
@@ -37,7 +37,7 @@ def run_visual_mpc(goal: str | Path, out: str | Path, cfg: MPCConfig = MPCConfig
     sidecar = read_goal_json(goal)
     seed = seed if seed is not None else (sidecar["seed"] if sidecar else 0)
     source = None
-    if model is None and cfg.planner != "random":
+    if model is None and cfg.planner not in MODEL_FREE:
         model, source = load_planning_model(checkpoint, device, env_config.image_size)
     env = PandaHeapEnv(env_config)
     try:

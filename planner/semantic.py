@@ -4,9 +4,10 @@ A candidate is (grasp x, grasp y, target x, target y, yaw offset), world frame, 
 rad. The grasp point snaps to the nearest heap surface point of the current point
 cloud, which gives its height, the closing yaw and the finger opening (the collection
 heuristic); the collection hierarchy decomposes it into elementary movements, and
-VP-GO predicts the whole sequence. The first iteration draws grasp points from the
-point cloud and targets from the workspace uniformly; later ones refit a Gaussian to
-the elites.
+VP-GO predicts the whole sequence. The first iteration draws grasp points and targets
+from what differs between the current and the goal image (:mod:`planner.proposals`),
+or, with ``proposals="uniform"`` or nothing to read, grasp points uniformly from the
+point cloud and targets from the workspace; later ones refit a Gaussian to the elites.
 
 Replanning part-way (``plan(..., committed=action, from_element=k)``) keeps what the
 executed elements committed to (grasp point, yaw, opening) and searches the target
@@ -24,9 +25,9 @@ import numpy as np
 import torch
 
 from collect.grasp_sampler import SamplerConfig, grasp_at, heap_points
-from collect.hierarchy import SEMANTIC_ACTIONS, Movement, SemanticAction, SemanticActionType
-from collect.policies import plan
+from collect.hierarchy import SEMANTIC_ACTIONS, Movement, SemanticAction, SemanticActionType, elementary_movements
 from planner.predictor import Imagination
+from planner.proposals import ProposalConfig, Proposals, propose
 from sim.env import PandaHeapEnv
 
 
@@ -35,7 +36,8 @@ class SemanticPlannerConfig:
     iterations: int = 3
     candidates: int = 64  # per iteration
     elites: int = 6
-    yaw_std: float = 0.3  # rad, first-iteration spread of the yaw offset
+    yaw_std: float = 0.0  # rad, first-iteration spread of the yaw offset: the heuristic's yaw by default
+    proposals: str = "goal"  # first-iteration grasp points and targets: "goal" (read from the image) or "uniform"
     kind: str = "grasp_and_move"
     replan_after: tuple[str, ...] = ()  # element names after which the rest is replanned, e.g. ("lift",)
 
@@ -45,7 +47,7 @@ class SemanticPlan:
     action: SemanticAction
     movements: list[Movement]  # of elements from_element.. of the action
     from_element: int
-    predicted: torch.Tensor  # (T, 3, H, W): the best candidate's first model sample
+    predicted: torch.Tensor | None  # (T, 3, H, W): the best candidate's first model sample; None unpredicted
     cost: float
     rollouts: int
     seconds: float
@@ -67,10 +69,58 @@ def movement_batch(movements: list[list[Movement]]) -> np.ndarray:
     return batch
 
 
+PROPOSALS = ("goal", "uniform")
+
+
+def medoid(points: np.ndarray, at_most: int = 400) -> np.ndarray:
+    """The point (of an evenly spaced subset of at most ``at_most``) nearest to all others in sum."""
+    subset = points[:: max(1, len(points) // at_most)]
+    return subset[np.argmin(np.linalg.norm(subset[:, None] - subset[None], axis=-1).sum(1))]
+
+
 class SemanticPlanner:
     def __init__(self, imagination: Imagination, cost: Callable[[torch.Tensor], torch.Tensor],
-                 cfg: SemanticPlannerConfig = SemanticPlannerConfig(), sampler: SamplerConfig = SamplerConfig()):
+                 cfg: SemanticPlannerConfig = SemanticPlannerConfig(), sampler: SamplerConfig = SamplerConfig(),
+                 goal_image: np.ndarray | None = None, proposal_cfg: ProposalConfig = ProposalConfig()):
+        if cfg.proposals not in PROPOSALS:
+            raise ValueError(f"--proposals must be one of {PROPOSALS}, got {cfg.proposals!r}")
         self.imagination, self.cost, self.cfg, self.sampler = imagination, cost, cfg, sampler
+        self.goal_image, self.proposal_cfg = goal_image, proposal_cfg
+
+    def read_goal(self, env: PandaHeapEnv, points: np.ndarray, frame: np.ndarray) -> Proposals | None:
+        """What the goal image proposes from the current ``frame``; None for uniform draws."""
+        if self.cfg.proposals == "uniform" or self.goal_image is None:
+            return None
+        return propose(env, points, frame, self.goal_image, self.proposal_cfg)
+
+    @staticmethod
+    def draw_grasps(points: np.ndarray, proposals: Proposals | None, n: int, rng: np.random.Generator) -> np.ndarray:
+        """First-iteration grasp xy (n, 2): proposed heap points, else any of ``points``."""
+        pool = proposals.grasp_points if proposals is not None and len(proposals.grasp_points) else points
+        return pool[rng.integers(len(pool), size=n), :2]
+
+    @staticmethod
+    def draw_targets(env: PandaHeapEnv, proposals: Proposals | None, n: int, rng: np.random.Generator) -> np.ndarray:
+        """First-iteration target xy (n, 2): proposed targets, else uniform over the workspace."""
+        low, high = env.workspace_low[:2], env.workspace_high[:2]
+        if proposals is None or not len(proposals.target_points):
+            return rng.uniform(low, high, (n, 2))
+        return np.clip(proposals.target_points[rng.integers(len(proposals.target_points), size=n), :2], low, high)
+
+    def central_proposal(self, env: PandaHeapEnv, frame: np.ndarray) -> SemanticPlan | None:
+        """The goal image's most central proposal, unpredicted (the no-model baseline): the medoid
+        of the grasp proposals and of the target proposals; None when the heap looks empty."""
+        started = time.perf_counter()
+        points = heap_points(env, self.sampler)
+        if len(points) == 0:
+            return None
+        proposals = propose(env, points, frame, self.goal_image, self.proposal_cfg)
+        grasps = proposals.grasp_points if len(proposals.grasp_points) else points
+        targets = proposals.target_points if len(proposals.target_points) else \
+            np.array([[*np.mean([env.workspace_low[:2], env.workspace_high[:2]], axis=0), 0.0]])
+        action = self.candidate(env, points, np.array([*medoid(grasps[:, :2]), *medoid(targets[:, :2]), 0.0]))
+        movements = elementary_movements(env, action)
+        return SemanticPlan(action, movements, 0, None, float("nan"), 0, time.perf_counter() - started, [])
 
     def target(self, env: PandaHeapEnv, xy: np.ndarray) -> np.ndarray:
         """The drop point (m) over ``xy``, clipped to the workspace."""
@@ -93,20 +143,20 @@ class SemanticPlanner:
         """
         started = time.perf_counter()
         cfg = self.cfg
-        low, high = env.workspace_low[:2], env.workspace_high[:2]
+        points = heap_points(env, self.sampler)
+        proposals = self.read_goal(env, points, frames[-1])
         if committed is None:
-            points = heap_points(env, self.sampler)
             if len(points) == 0:
                 return None
-            thetas = np.column_stack([points[rng.integers(len(points), size=cfg.candidates), :2],
-                                      rng.uniform(low, high, (cfg.candidates, 2)),
+            thetas = np.column_stack([self.draw_grasps(points, proposals, cfg.candidates, rng),
+                                      self.draw_targets(env, proposals, cfg.candidates, rng),
                                       rng.normal(0.0, cfg.yaw_std, cfg.candidates)])
             kind = SEMANTIC_ACTIONS[cfg.kind]
 
             def make(theta: np.ndarray) -> SemanticAction:
                 return self.candidate(env, points, theta)
         else:
-            thetas = rng.uniform(low, high, (cfg.candidates, 2))
+            thetas = self.draw_targets(env, proposals, cfg.candidates, rng)
             thetas[0] = committed.target_point[:2]
             kind = committed.kind
 
@@ -118,7 +168,7 @@ class SemanticPlanner:
             if iteration:
                 thetas = mean + std * rng.standard_normal(thetas.shape)
             actions = [make(theta) for theta in thetas]
-            movements = [plan(env, replace(a, kind=remaining)) for a in actions]
+            movements = [elementary_movements(env, replace(a, kind=remaining)) for a in actions]
             predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements))
             costs = self.cost(predicted).numpy()
             rollouts += len(thetas)

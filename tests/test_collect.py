@@ -33,8 +33,8 @@ def grasp_action(**changes) -> SemanticAction:
 def test_grasp_and_move_decomposes_into_labelled_bounded_steps():
     movements, end = decompose(grasp_action(), START, LOW, HIGH, 0.03, 0.2, 0.08)
     names = [m.element for m in movements]
-    assert list(dict.fromkeys(names)) == ["approach", "grasp", "lift", "move", "drop", "retreat", "rest"]
-    assert 37 <= len(movements) <= 43
+    assert list(dict.fromkeys(names)) == ["approach", "grasp", "lift", "move", "lower", "drop", "retreat", "rest"]
+    assert 40 <= len(movements) <= 46
     for element in GRASP_AND_MOVE.element_names:
         indices = [m.movement_index for m in movements if m.element == element]
         assert indices == list(range(len(indices)))
@@ -42,12 +42,14 @@ def test_grasp_and_move_decomposes_into_labelled_bounded_steps():
     assert np.all(np.abs(actions[:, :3]) <= 0.03 + 1e-12) and np.all(np.abs(actions[:, 3]) <= 0.2 + 1e-12)
     np.testing.assert_allclose(START + actions[:, :4].sum(axis=0), end, atol=1e-12)
     dropped = max(i for i, n in enumerate(names) if n == "drop") + 1
-    np.testing.assert_allclose(START + actions[:dropped, :4].sum(axis=0), [0.6, -0.1, 0.17, 0.6], atol=1e-12)  # above the target
+    moved = max(i for i, n in enumerate(names) if n == "move") + 1
+    np.testing.assert_allclose(START + actions[:moved, :4].sum(axis=0), [0.6, -0.1, 0.17, 0.6], atol=1e-12)  # above
+    np.testing.assert_allclose(START + actions[:dropped, :4].sum(axis=0), [0.6, -0.1, 0.07, 0.6], atol=1e-12)  # at it
     np.testing.assert_allclose(end, START)  # retreated to where it started, yaw included
     assert [m.until_rest for m in movements] == [n == "rest" for n in names]
     by_element = {e: actions[[i for i, n in enumerate(names) if n == e], 4] for e in set(names)}
     assert np.allclose(by_element["approach"], gripper_command(0.05, 0.08))
-    assert by_element["grasp"][-1] == 1.0 and np.all(by_element["move"] == 1.0)
+    assert by_element["grasp"][-1] == 1.0 and np.all(by_element["move"] == 1.0) and np.all(by_element["lower"] == 1.0)
     assert np.all(by_element["drop"] == -1.0) and np.all(by_element["retreat"] == -1.0)
     # The grasp waypoint is reached exactly at the end of the descent.
     descent = sum(1 for m in movements if m.element in ("approach", "grasp") and m.action[4] < 1)

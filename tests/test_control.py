@@ -1,7 +1,7 @@
 import numpy as np
 
 from collect.hierarchy import GRASP_AND_HOLD, SemanticAction
-from collect.policies import plan
+from collect.hierarchy import elementary_movements
 from sim import PandaHeapEnv
 from sim.scripted import actions_to, closing_yaw, width_across
 
@@ -43,7 +43,7 @@ def test_scripted_grasp_lifts_the_highest_soft_object_in_8_of_10_seeds():
                                opening=width_across(target.vertices, yaw) + 0.025, approach_height=0.15,
                                kind=GRASP_AND_HOLD)
         held = []
-        for movement in plan(env, grasp):
+        for movement in elementary_movements(env, grasp):
             env.step(movement.action)
             if movement.element == "hold":  # 10 steps of 0.1 s
                 held.append({o.name: o.position[2] for o in env.object_states()}[target.name])

@@ -10,15 +10,17 @@ import pytest
 import torch
 
 from collect.episode import ELEMENT_VOCABULARY
-from collect.hierarchy import GRASP_AND_MOVE
+from collect.hierarchy import GRASP_AND_MOVE, SemanticAction
 from planner.cost import goal_cost
-from planner.goals import (GoalError, action_from_json, judge, make_goal, read_goal_image, run_semantic_action,
-                           start_episode)
+from collect.grasp_sampler import SamplerConfig, heap_points, object_at
+from planner.goals import (PERTURBATION, GoalError, judge, make_goal, perturbed_action, read_goal_image,
+                           run_semantic_action, start_episode)
 from planner.mpc import MPCConfig, VisualMPC
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem, colored_noise
 from planner.predictor import Imagination, ModelMismatch, check_model_fits
 from planner.run import run_visual_mpc
-from planner.semantic import SemanticPlanner, SemanticPlannerConfig
+from planner.proposals import propose
+from planner.semantic import SemanticPlan, SemanticPlanner, SemanticPlannerConfig
 from sim import PandaHeapEnv
 from vpgo.model import CONFIGS, VPGOConfig
 
@@ -133,7 +135,7 @@ def test_the_scripted_goal_succeeds_and_doing_nothing_does_not(goal_task):
     env = PandaHeapEnv()
     start_episode(env, goal["seed"])
     assert not judge(env, goal)["success"]
-    run_semantic_action(env, action_from_json(goal["action"]))
+    run_semantic_action(env, SemanticAction.from_json(goal["action"]))
     verdict = judge(env, goal)
     assert verdict["success"] and verdict["moved_object_error"] < 0.01
     env.close()
@@ -150,10 +152,10 @@ def test_closed_loop_runs_write_all_outputs(goal_task, tiny_checkpoint, tmp_path
     video = iio.imread(tmp_path / "cem" / "video.gif")
     assert video.shape[0] == 4 and video.shape[2] == 3 * (3 * 64 + 4)
     assert iio.imread(tmp_path / "cem" / "final.png").shape == (48, 64, 3)
-    semantic = replace(fast, planner="semantic", max_steps=50,
+    semantic = replace(fast, planner="semantic", max_steps=70,
                        semantic=SemanticPlannerConfig(iterations=1, candidates=3, elites=2))
     result = run_visual_mpc(path, tmp_path / "sem", semantic, str(tiny_checkpoint))
-    assert len(result["semantic_actions"]) == 1 and 37 <= result["steps"] <= 50
+    assert len(result["semantic_actions"]) == 1 and 40 <= result["steps"] <= 70
     assert isinstance(result["success"], bool) and (tmp_path / "sem" / "video.gif").is_file()
 
 
@@ -223,3 +225,56 @@ def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
     run = subprocess.run([str(cli), "--goal", str(tmp_path / "goal.png"), "--checkpoint", str(tiny_checkpoint),
                           "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert run.returncode != 0 and "alpha channel" in run.stderr.strip().splitlines()[-1]
+
+
+def test_goal_image_proposals_land_on_the_goal_object(goal_task):
+    path, goal = goal_task
+    env = PandaHeapEnv()
+    frames, _ = start_episode(env, goal["seed"])
+    heap = heap_points(env, SamplerConfig())
+    proposals = propose(env, heap, frames[-1], read_goal_image(path, env.config.image_size))
+    moved = goal["moved_object"]
+    on_goal_object = np.mean([object_at(env, p) == moved for p in proposals.grasp_points])
+    uniform = np.mean([object_at(env, p) == moved for p in heap])
+    assert on_goal_object > 0.5 and on_goal_object > 2 * uniform
+    where = np.array(goal["object_positions"][moved])[:2]
+    assert np.linalg.norm(np.median(proposals.target_points[:, :2], axis=0) - where) < 0.05
+    # Nothing differs from the current frame itself: nothing is proposed.
+    same = propose(env, heap, frames[-1], frames[-1])
+    assert not same.difference.any() and len(same.grasp_points) == len(same.target_points) == 0
+    env.close()
+
+
+def test_the_oracle_perturbed_action_moves_grasp_and_target_by_the_same_seeded_centimetre(goal_task):
+    action = SemanticAction.from_json(goal_task[1]["action"])
+    first, again, other = perturbed_action(action, 7), perturbed_action(action, 7), perturbed_action(action, 8)
+    assert np.array_equal(first.grasp_point, again.grasp_point) and np.array_equal(first.target_point,
+                                                                                   again.target_point)
+    assert not np.allclose(first.grasp_point, other.grasp_point)
+    for moved, original in ((first.grasp_point, action.grasp_point), (first.target_point, action.target_point)):
+        shift = moved - original
+        assert np.linalg.norm(shift) == pytest.approx(PERTURBATION) and shift[2] == 0
+    assert (first.yaw, first.opening) == (action.yaw, action.opening)
+
+
+def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
+    path, goal = goal_task
+    scripted = SemanticAction.from_json(goal["action"])
+    env = PandaHeapEnv()
+    above = np.array([0.0, 0.0, 0.12])  # closes on air over the object: grasps nothing, moves nothing
+    missed = replace(scripted, grasp_point=scripted.grasp_point + above, target_point=scripted.target_point + above)
+    plans = iter([missed, scripted])
+
+    def next_plan(planner, env, frame):
+        from collect.hierarchy import elementary_movements
+
+        action = next(plans, None)  # then: the heap looks empty
+        return None if action is None else SemanticPlan(action, elementary_movements(env, action), 0, None, float("nan"), 0, 0.0, [])
+
+    monkeypatch.setattr(SemanticPlanner, "central_proposal", next_plan)
+    trajectory = VisualMPC(env, None, read_goal_image(path, env.config.image_size),
+                           MPCConfig(planner="proposals")).run(goal["seed"])
+    assert len(trajectory.semantic_actions) == 2, trajectory.stop_reason
+    assert trajectory.semantic_actions[0]["grasp_point"] == list(missed.grasp_point)
+    assert judge(env, goal)["success"]
+    env.close()

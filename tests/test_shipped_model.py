@@ -8,8 +8,8 @@ import numpy as np
 import torch
 
 from collect.dataset import EpisodeDataset
-from collect.hierarchy import STILL_ACTION
-from planner.goals import action_from_json, judge, run_semantic_action, start_episode
+from collect.hierarchy import STILL_ACTION, SemanticAction
+from planner.goals import judge, run_semantic_action, start_episode
 from sim import PandaHeapEnv
 from vpgo.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint, model_from_checkpoint
 from vpgo.metrics import psnr
@@ -43,7 +43,7 @@ def test_example_goal_is_reachable_and_recorded_with_the_arm_back_and_the_heap_a
     env = PandaHeapEnv()
     start_episode(env, goal["seed"])
     start_tcp = env.ee_state()[:3]
-    frames = run_semantic_action(env, action_from_json(goal["action"]))
+    frames = run_semantic_action(env, SemanticAction.from_json(goal["action"]))
     assert np.array_equal(frames[-1], goal_image) and len(frames) + 1 == goal["steps"]
     np.testing.assert_allclose(env.ee_state()[:3], start_tcp, atol=0.015)  # the arm is back, clear of the box
     before = np.array([s.position for s in env.object_states()])

@@ -6,10 +6,9 @@ from pathlib import Path
 
 import torch
 
-from collect.files import atomic_write
+from collect.files import SOFTWARE_VERSION, atomic_write
 from vpgo.model import VPGO, VPGOConfig
 
-SOFTWARE_VERSION = "vpgo-foresight 0.1.0"
 # The shipped default: `small`, trained by scripts/train_default_model.sh (docs/model-card.md).
 DEFAULT_CHECKPOINT = Path(__file__).parent / "weights" / "vpgo_small_grasp.pt"
 

@@ -42,7 +42,7 @@ FRAME_METRICS = ("psnr", "ssim", "lpips", "object_psnr")
 ALL_METRICS = (*FRAME_METRICS, "fvd")
 HIGHER_IS_BETTER = {"psnr": True, "ssim": True, "lpips": False, "object_psnr": True, "fvd": False}
 # The paper's Table A4/5 stages, from the element that produced each predicted frame.
-PHASES = {"approaching": ("approach",), "grasping": ("grasp",), "moving": ("lift", "move", "drop", "hold")}
+PHASES = {"approaching": ("approach",), "grasping": ("grasp",), "moving": ("lift", "move", "lower", "drop", "hold")}
 VARIANTS = ("model", "shuffled_actions", "copy_last_frame")
 
 
