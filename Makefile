@@ -27,11 +27,11 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 # Rewrites docs/results/*_throughput.json and the README's results section. The longer
-# benchmarks (benchmarks/visual_mpc.py, evaluate-vpgo) are documented in the README.
+# benchmarks (python -m benchmarks.visual_mpc, evaluate-vpgo) are documented in the README.
 bench: $(STAMP)
-	$(PY) benchmarks/sim_throughput.py --json docs/results/sim_throughput.json
-	$(PY) benchmarks/train_throughput.py --json docs/results/train_throughput.json
-	$(PY) benchmarks/readme_results.py
+	$(PY) -m benchmarks.sim_throughput --json docs/results/sim_throughput.json
+	$(PY) -m benchmarks.train_throughput --json docs/results/train_throughput.json
+	$(PY) -m benchmarks.readme_results
 
 clean:
 	rm -rf $(VENV) outputs

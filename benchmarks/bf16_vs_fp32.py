@@ -14,16 +14,14 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import sys
 import time
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import machine  # noqa: E402
-from vpgo.metrics import psnr  # noqa: E402
-from vpgo.model import CONFIGS, VPGO  # noqa: E402
+from benchmarks.machine import invocation, machine
+from vpgo.metrics import psnr
+from vpgo.model import CONFIGS, VPGO
 
 
 def training_step(model: VPGO, optimizer: torch.optim.Optimizer, images, actions, dtype) -> tuple[float, float]:
@@ -78,7 +76,7 @@ def main() -> None:
               f"{r['loss_relative_difference']:.1e}, grad norm {r['grad_norm_relative_difference']:.1e} (relative), "
               f"predictions {r['prediction_psnr_bf16_vs_fp32_db']:.1f} dB apart")
     result = {"rows": rows, "machine": machine(), "threads": torch.get_num_threads(),
-              "command": "benchmarks/bf16_vs_fp32.py " + " ".join(sys.argv[1:])}
+              "command": invocation()}
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))
 

@@ -1,6 +1,6 @@
 """Write the README's results section from the benchmark outputs in docs/results/ (never by hand).
 
-    python benchmarks/readme_results.py [--check]
+    python -m benchmarks.readme_results [--check]
 
 Reads sim_throughput.json, train_throughput.json, collect_500_grasp_summary.json,
 evaluation/metrics.json, visual_mpc/summary.json and experiments/*.md, and replaces the text between
@@ -19,7 +19,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 START, END = "<!-- results:start -->", "<!-- results:end -->"
-sys.path.insert(0, str(ROOT))
 
 
 def _load(name: str) -> dict | None:
@@ -70,7 +69,7 @@ def evaluation(r: dict) -> str:
 
 def visual_mpc(r: dict) -> str:
     text = (RESULTS / "visual_mpc" / "summary.md").read_text().strip()
-    return "- **Visual MPC** (`benchmarks/visual_mpc.py`):\n\n" + text
+    return "- **Visual MPC** (`python -m benchmarks.visual_mpc`):\n\n" + text
 
 
 def experiments() -> list[str]:
@@ -105,7 +104,7 @@ def main() -> None:
     _, tail = rest.split(END, 1)
     updated = f"{head}{START}\n{section()}\n{END}{tail}"
     if args.check:
-        sys.exit(0 if updated == readme else "README.md results are out of date: run benchmarks/readme_results.py")
+        sys.exit(0 if updated == readme else "README.md results are out of date: run python -m benchmarks.readme_results")
     (ROOT / "README.md").write_text(updated)
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 import os
 import time
@@ -20,7 +19,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from machine import machine  # noqa: E402
+from benchmarks.machine import invocation, machine  # noqa: E402
 from sim.env import PandaHeapEnv  # noqa: E402
 
 
@@ -88,7 +87,7 @@ def main() -> None:
     args = parser.parse_args()
     r = measure(range(args.seeds), args.steps)
     if args.json:
-        args.json.write_text(json.dumps({**r, "machine": machine(), "command": " ".join(sys.argv)}, indent=1))
+        args.json.write_text(json.dumps({**r, "machine": machine(), "command": invocation()}, indent=1))
     print(f"env steps/s            {r['env_steps_per_s']:8.2f}   "
           f"(one step = {r['substeps']} physics steps of {r['timestep_ms']:g} ms)")
     print(f"raw physics env-steps/s{r['raw_physics_env_steps_per_s']:8.2f}   "

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 import resource
 import time
@@ -24,7 +23,7 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from machine import machine
+from benchmarks.machine import invocation, machine
 from vpgo.model import CONFIGS, VPGO
 
 
@@ -103,7 +102,7 @@ def main() -> None:
                      "gflops_per_s": rate, "plain_conv_gflops_per_s": base_rate, "ratio": rate / base_rate,
                      "peak_rss_gib": peak})
     if args.json:
-        args.json.write_text(json.dumps({"rows": rows, "machine": machine(), "command": " ".join(sys.argv),
+        args.json.write_text(json.dumps({"rows": rows, "machine": machine(), "command": invocation(),
                                          "threads": torch.get_num_threads()}, indent=1))
 
 

@@ -1,6 +1,6 @@
 """Visual-MPC benchmark: success on a fixed set of make-goal tasks, planners vs baselines.
 
-    python benchmarks/visual_mpc.py --out outputs/bench_mpc [--checkpoint CKPT]
+    python -m benchmarks.visual_mpc --out outputs/bench_mpc [--checkpoint CKPT]
 
 Tasks are make-goal's from seeds 1000.. (20 by default). For every task it runs the
 planners named by --planners in the same process and run, plus three baselines:
@@ -31,19 +31,17 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from collect.files import recorded_path  # noqa: E402
-from collect.hierarchy import SemanticAction  # noqa: E402
-from machine import machine as describe_machine  # noqa: E402
-from planner.cost import COSTS  # noqa: E402
-from planner.goals import (judge, make_goal, perturbed_action, read_goal_image, read_goal_json,  # noqa: E402
+from benchmarks.machine import invocation, machine as describe_machine
+from collect.files import recorded_path
+from collect.hierarchy import SemanticAction
+from planner.cost import COSTS
+from planner.goals import (judge, make_goal, perturbed_action, read_goal_image, read_goal_json,
                            run_semantic_action, start_episode)
-from planner.mpc import MPCConfig, VisualMPC  # noqa: E402
-from planner.optim import ICEM, CEMConfig, ICEMConfig, cem  # noqa: E402
-from planner.run import load_planning_model  # noqa: E402
-from planner.semantic import parse_element_names  # noqa: E402
-from sim.env import PandaHeapEnv  # noqa: E402
+from planner.mpc import MPCConfig, VisualMPC
+from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
+from planner.run import load_planning_model
+from planner.semantic import parse_element_names
+from sim.env import PandaHeapEnv
 
 
 def goals(env: PandaHeapEnv, out: Path, seeds: list[int]) -> dict[int, tuple[Path, dict]]:
@@ -179,7 +177,7 @@ def main() -> None:
     env.close()
 
     machine = describe_machine()
-    command = "python benchmarks/visual_mpc.py " + " ".join(sys.argv[1:])
+    command = invocation()
     text = [f"Visual MPC on {args.tasks} make-goal tasks (seeds {seeds[0]}-{seeds[-1]}), model `{recorded_path(checkpoint)}`, "
             f"{machine}. Command: `{command}`", "", table(rows, planners)]
     if budget_rows:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
+
+from collect.files import PathArgumentError, input_folder, output_folder
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -32,24 +33,32 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def collect_main(argv: list[str] | None = None) -> None:
+    from collect.episode_file import ENCODINGS
+    from collect.runner import POLICIES, CollectConfig, collect
+
+    default = CollectConfig(n=1, out=Path("."))
     parser = argparse.ArgumentParser(prog="collect-episodes",
                                      description="Collect PandaGrasp-style episodes in simulation.")
     parser.add_argument("--n", type=int, required=True, help="episodes in the whole dataset (all shards)")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
-    parser.add_argument("--seed", type=int, default=0, help="dataset seed; episode i's seed derives from it")
-    parser.add_argument("--image-size", type=parse_size, default=(48, 64), help="HxW, default 48x64")
-    parser.add_argument("--policy", choices=("grasp", "random"), default="grasp")
-    parser.add_argument("--shard", type=parse_shard, default=(0, 1), help="K/N: collect episodes i %% N == K")
-    parser.add_argument("--actions-per-episode", type=int, default=1, help="semantic actions per episode")
-    parser.add_argument("--image-encoding", choices=("png", "jpeg"), default="png",
+    parser.add_argument("--out", type=Path, required=True, help="output directory (made if missing)")
+    parser.add_argument("--workers", type=int, default=default.workers, help="processes (default: all cores)")
+    parser.add_argument("--seed", type=int, default=default.seed, help="dataset seed; episode i's seed derives from it")
+    parser.add_argument("--image-size", type=parse_size, default=default.image_size,
+                        help="HxW, default {}x{}".format(*default.image_size))
+    parser.add_argument("--policy", choices=POLICIES, default=default.policy)
+    parser.add_argument("--shard", type=parse_shard, default=default.shard, help="K/N: collect episodes i %% N == K")
+    parser.add_argument("--actions-per-episode", type=int, default=default.actions_per_episode,
+                        help="semantic actions per episode")
+    parser.add_argument("--image-encoding", choices=ENCODINGS, default=default.image_encoding,
                         help="png is lossless; jpeg is what RoboNet's loader reads")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.n < 1 or args.workers < 1 or args.actions_per_episode < 1:
         parser.error("--n, --workers and --actions-per-episode must be at least 1")
-
-    from collect.runner import CollectConfig, collect
+    try:
+        output_folder("--out", args.out)
+    except PathArgumentError as error:
+        sys.exit(f"collect-episodes: {error}")
 
     summary = collect(CollectConfig(n=args.n, out=args.out, seed=args.seed, workers=args.workers,
                                     image_size=args.image_size, policy=args.policy, shard=args.shard,
@@ -76,7 +85,9 @@ def inspect_main(argv: list[str] | None = None) -> None:
     from collect.inspect import inspect_dataset
 
     try:
-        report = inspect_dataset(args.data, args.out or args.data / "inspect", args.episodes)
+        input_folder("DATA", args.data, "episode files (.hdf5)")
+        out = output_folder("--out", args.out or args.data / "inspect")
+        report = inspect_dataset(args.data, out, args.episodes)
     except (FileNotFoundError, ValueError) as error:
         sys.exit(f"inspect-episodes: {error}")
     print(report["text"])

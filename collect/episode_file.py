@@ -189,3 +189,18 @@ def read_episode(path: str | Path) -> Episode:
             camera_intrinsics=f["env/cam0_intrinsics"][:],
             camera_extrinsics=f["env/cam0_extrinsics"][:], seed=int(f["metadata"].attrs["seed"]),
             policy=str(f["metadata"].attrs["policy"]), grasps=grasps)
+
+
+def episode_counts(path: str | Path) -> dict:
+    """What a collection summary counts in one of our files, without decoding images: frames,
+    element name per step, grasp successes, and the fraction of the image the first grasp's
+    object covers (mean over frames; None without a grasp or segmentation)."""
+    with open_episode(path) as f:
+        names = [str(n) for n in f["policy"].attrs["element_names"]]
+        objects = [str(n) for n in f["misc"].attrs["object_names"]]
+        grasped = [str(n) for n in f["misc/grasps"].attrs["object"] if n]
+        area = None
+        if grasped and "env/cam0_segmentation" in f:
+            area = float((f["env/cam0_segmentation"][:] == objects.index(grasped[0]) + 1).mean())
+        return {"frames": f["env/state"].shape[0], "elements": [names[j] for j in f["policy/element_index"][:]],
+                "grasp_success": f["misc/grasps/success"][:].astype(bool), "grasped_object_area": area}

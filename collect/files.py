@@ -46,3 +46,68 @@ def recorded_path(path: str | Path | None) -> str | None:
         return None
     resolved = Path(path).resolve()
     return str(resolved.relative_to(REPOSITORY)) if resolved.is_relative_to(REPOSITORY) else str(path)
+
+
+class PathArgumentError(ValueError):
+    """A path given on the command line that names the wrong kind of thing; the message says
+    which flag, which path and what was expected."""
+
+
+def _nearest_existing(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _check_creatable(flag: str, path: Path, what: str) -> None:
+    ancestor = _nearest_existing(path.absolute())
+    if not ancestor.is_dir():
+        raise PathArgumentError(f"{flag} {path}: {ancestor} is a file, so {what} cannot be made there")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise PathArgumentError(f"{flag} {path}: {ancestor} cannot be written; expected {what} in a writable place")
+
+
+def output_folder(flag: str, path: str | Path) -> Path:
+    """``path`` if it is a folder, or can become one (missing parents are made when it is written)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise PathArgumentError(f"{flag} {path}: exists and is not a folder; expected a folder (new or existing)")
+    _check_creatable(flag, path, "a folder")
+    return path
+
+
+def output_file(flag: str, path: str | Path) -> Path:
+    """``path`` if a file can be written there (missing parents are made when it is written)."""
+    path = Path(path)
+    if path.is_dir():
+        raise PathArgumentError(f"{flag} {path}: is a folder; expected a file path")
+    _check_creatable(flag, path, "a file")
+    return path
+
+
+def input_file(flag: str, path: str | Path, what: str) -> Path:
+    """``path`` if it is an existing file; ``what`` names the expected content."""
+    path = Path(path)
+    if path.is_dir():
+        raise PathArgumentError(f"{flag} {path}: is a folder; expected {what}")
+    if not path.is_file():
+        raise PathArgumentError(f"{flag} {path}: no such file; expected {what}")
+    return path
+
+
+def input_folder(flag: str, path: str | Path, what: str) -> Path:
+    """``path`` if it is an existing folder; ``what`` names the expected content."""
+    path = Path(path)
+    if path.is_file():
+        raise PathArgumentError(f"{flag} {path}: is a file; expected a folder of {what}")
+    if not path.is_dir():
+        raise PathArgumentError(f"{flag} {path}: no such folder; expected a folder of {what}")
+    return path
+
+
+def input_path(flag: str, path: str | Path, what: str) -> Path:
+    """``path`` if it exists, as a file or a folder of ``what``."""
+    path = Path(path)
+    if not path.exists():
+        raise PathArgumentError(f"{flag} {path}: no such file or folder; expected {what} or a folder of them")
+    return path

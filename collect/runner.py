@@ -16,11 +16,10 @@ from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import h5py
 import numpy as np
 from tqdm import tqdm
 
-from collect.episode_file import write_episode
+from collect.episode_file import episode_counts, write_episode
 from collect.grasp_sampler import SamplerConfig
 from collect.policies import RandomPolicyConfig, grasp_episode, random_episode
 
@@ -158,20 +157,14 @@ def summarise(out: Path, indices: list[int]) -> dict:
         path = episode_path(out, i)
         if not path.exists():
             continue
-        with h5py.File(path, "r") as f:
-            names = [str(n) for n in f["policy"].attrs["element_names"]]
-            labels = f["policy/element_index"][:]
-            success = f["misc/grasps/success"][:]
-            frames += f["env/state"].shape[0]
-            objects = [str(n) for n in f["misc"].attrs["object_names"]]
-            grasped = [str(n) for n in f["misc/grasps"].attrs["object"] if n]
-            if grasped and "env/cam0_segmentation" in f:
-                masks = f["env/cam0_segmentation"][:]
-                areas.append(float((masks == objects.index(grasped[0]) + 1).mean()))
+        counts = episode_counts(path)
+        frames += counts["frames"]
+        if counts["grasped_object_area"] is not None:
+            areas.append(counts["grasped_object_area"])
         episodes += 1
-        per_element.update(names[j] for j in labels)
-        grasps += len(success)
-        successes += int(success.sum())
+        per_element.update(counts["elements"])
+        grasps += len(counts["grasp_success"])
+        successes += int(counts["grasp_success"].sum())
     return {"episodes": episodes, "frames": frames, "grasp_attempts": grasps, "grasp_successes": successes,
             "grasp_success_rate": successes / grasps if grasps else None,
             "frames_per_element": dict(per_element),

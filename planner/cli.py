@@ -6,6 +6,7 @@ import argparse
 import sys
 from dataclasses import replace
 
+from collect.files import PathArgumentError, input_file, output_file, output_folder
 from planner.cost import COSTS
 from planner.goals import SUCCESS_RADIUS, GoalError
 from planner.mpc import PLANNERS, MPCConfig
@@ -47,6 +48,10 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
                   semantic=replace(cfg.semantic, **semantic, proposals=args.proposals,
                                    replan_after=parse_element_names(args.replan_after)))
     try:
+        input_file("--goal", args.goal, "an RGB goal image (PNG)")
+        if args.checkpoint:
+            input_file("--checkpoint", args.checkpoint, "a VP-GO checkpoint (.pt)")
+        output_folder("--out", args.out)
         result = run_visual_mpc(args.goal, args.out, cfg, args.checkpoint, args.seed, args.device, args.radius)
     except (GoalError, CheckpointError, ModelMismatch, ValueError) as error:
         sys.exit(f"run-visual-mpc: {error}")
@@ -68,6 +73,10 @@ def make_goal_main(argv: list[str] | None = None) -> None:
     from planner.goals import GoalError, make_goal
     from sim.env import PandaHeapEnv
 
+    try:
+        output_file("--out", args.out)
+    except PathArgumentError as error:
+        sys.exit(f"make-goal: {error}")
     env = PandaHeapEnv()
     try:
         goal = make_goal(env, args.seed, args.out)

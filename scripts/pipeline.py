@@ -1,6 +1,6 @@
 """The paper's pipeline, one command: collect -> pre-train -> fine-tune -> evaluate -> plan.
 
-    python scripts/pipeline.py --scale smoke|cpu|paper --out outputs/pipeline_<scale>
+    python -m scripts.pipeline --scale smoke|cpu|paper --out outputs/pipeline_<scale>
 
 Every stage is the command a user would type (printed before it runs), so a cluster
 user can take any stage out and run it elsewhere. Stages whose output is complete are

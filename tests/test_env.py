@@ -1,5 +1,6 @@
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,9 +28,10 @@ def test_same_seed_and_actions_give_identical_images():
 
 
 def test_images_are_identical_across_processes():
-    code = ("import sys, numpy as np; sys.path.insert(0, 'tests'); from test_env import rollout; "
+    code = ("import sys; from tests.test_env import rollout; "
             "rgb, depth = rollout(3); sys.stdout.buffer.write(rgb.tobytes() + depth.tobytes())")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, check=True).stdout
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1]).stdout
     rgb, depth = rollout(3)
     assert out == rgb.tobytes() + depth.tobytes()
 

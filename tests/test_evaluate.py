@@ -104,7 +104,7 @@ def test_evaluate_vpgo_cli_errors(tiny_checkpoint, episode_dir, tmp_path):
                 "--split", "all", "--horizon", "6")
     assert short.returncode != 0 and "FVD's I3D needs clips of at least 9" in short.stderr
     missing = run("--checkpoint", str(tmp_path / "none.pt"), "--data", str(episode_dir), "--out", str(tmp_path / "y"))
-    assert missing.returncode != 0 and "none.pt: no such checkpoint file" in missing.stderr
+    assert missing.returncode != 0 and "--checkpoint" in missing.stderr and "none.pt: no such file" in missing.stderr
     unknown = run("--checkpoint", str(tiny_checkpoint), "--data", str(episode_dir), "--out", str(tmp_path / "z"),
                   "--split", "all", "--metrics", "psnr,bleu")
     assert unknown.returncode != 0 and "unknown ['bleu']" in unknown.stderr

@@ -6,10 +6,8 @@ import h5py
 import pytest
 
 from collect.dataset import find_episode_files
+from scripts import pipeline
 from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-import pipeline  # noqa: E402
 
 
 @pytest.mark.slow
@@ -47,15 +45,16 @@ def test_smoke_pipeline_end_to_end(tmp_path, capsys):
 def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tmp_path):
     import subprocess
 
-    scripts = Path(__file__).resolve().parents[1] / "scripts" / "experiments"
+    root = Path(__file__).resolve().parents[1]
 
     def experiment(name: str) -> str:
-        return subprocess.run([sys.executable, str(scripts / f"{name}.py"), "--scale", "smoke", "--out",
-                               str(tmp_path)], check=True, capture_output=True, text=True).stdout
+        return subprocess.run([sys.executable, "-m", f"scripts.experiments.{name}", "--scale", "smoke", "--out",
+                               str(tmp_path)], check=True, capture_output=True, text=True, cwd=root).stdout
 
     experiment("a5_finetuning")
     table = (tmp_path / "a5_finetuning.md").read_text()
-    assert "PSNR (dB) from scratch | PSNR (dB) fine-tuned" in table and "a5_finetuning.py" in table
+    assert "PSNR (dB) from scratch | PSNR (dB) fine-tuned" in table
+    assert "python -m scripts.experiments.a5_finetuning" in table
     assert all(f"| {stage} | " in table for stage in ("approaching", "grasping", "moving", "average", "final goal"))
     assert (tmp_path / "predictions_scratch.png").is_file() and (tmp_path / "predictions_finetune.png").is_file()
     assert load_checkpoint(tmp_path / "finetune" / "final.pt")["train_config"]["init"].endswith("pretrain/final.pt")

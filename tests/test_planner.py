@@ -146,7 +146,8 @@ def test_closed_loop_runs_write_all_outputs(goal_task, tiny_checkpoint, tmp_path
     fast = MPCConfig(planner="cem", max_steps=2, cem=CEMConfig(iterations=1, samples=8, elites=2))
     result = run_visual_mpc(path, tmp_path / "cem", fast, str(tiny_checkpoint))
     assert result["steps"] == 2 and len(result["planning_seconds_per_replan"]) == 2
-    assert result["rollouts_per_replan"] == [8, 8] and result["success"] is False
+    assert result["rollouts_per_replan"] == [8, 8] and isinstance(result["success"], bool)
+    assert result["success_detail"]["moved_object"] == goal["moved_object"]  # judged against the goal.json
     saved = json.loads((tmp_path / "cem" / "result.json").read_text())
     assert len(saved["cost_per_step"]) == 4 and saved["seed"] == goal["seed"]
     video = iio.imread(tmp_path / "cem" / "video.gif")

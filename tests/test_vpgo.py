@@ -1,4 +1,5 @@
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -116,6 +117,32 @@ def test_resume_continues_exactly(episode_dir, tmp_path):
     assert final["step"] == 6 and final["data"]["train_episodes"] == 2
 
 
+def test_a_saved_state_restores_every_part_of_training(episode_dir, tmp_path):
+    from torch.utils.data import DataLoader
+
+    from vpgo.train import save, setup, train_step
+
+    cfg = run_config(episode_dir, tmp_path / "run")
+    state = setup(cfg)
+    batch = next(iter(DataLoader(state.train_set, batch_size=4)))
+    for _ in range(2):
+        train_step(state, batch)
+    state.epoch, state.batch_in_epoch = 3, 1
+    (tmp_path / "run").mkdir()
+    save(state, tmp_path / "run" / "checkpoint.pt")
+    saved = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    assert (saved["step"], saved["epoch"], saved["batch_in_epoch"]) == (2, 3, 1)
+    assert saved["train_config"]["out"] == str(tmp_path / "run") and saved["data"]["train_episodes"] == 2
+    again = setup(replace(cfg, resume=True))
+    assert (again.step, again.epoch, again.batch_in_epoch) == (2, 3, 1)
+    for name, value in state.model.state_dict().items():
+        assert torch.equal(value, again.model.state_dict()[name]), name
+    assert again.scheduler.get_last_lr() == state.scheduler.get_last_lr()
+    moments = [s["exp_avg"] for s in state.optimizer.state_dict()["state"].values()]
+    restored = [s["exp_avg"] for s in again.optimizer.state_dict()["state"].values()]
+    assert len(moments) == len(restored) > 0 and all(torch.equal(a, b) for a, b in zip(moments, restored))
+
+
 def test_fine_tune_starts_from_the_checkpoint(episode_dir, tmp_path):
     train(run_config(episode_dir, tmp_path / "pre", steps=2))
     pretrained = model_from_checkpoint(tmp_path / "pre" / "final.pt")
@@ -191,7 +218,7 @@ def test_sigterm_saves_a_checkpoint_that_resumes(episode_dir, tmp_path):
 
 def test_bf16_autocast_trains_on_cpu(episode_dir, tmp_path):
     metrics = train(run_config(episode_dir, tmp_path / "bf16", steps=2, precision="bf16"))
-    assert metrics["step"] == 2 and metrics["loss"] == metrics["loss"]  # finite, not NaN
+    assert metrics["step"] == 2 and math.isfinite(metrics["loss"]) and metrics["loss"] > 0
 
 
 def test_scheduled_sampling_feeds_back_the_models_own_frames():

@@ -33,10 +33,10 @@ from collect.dataset import EpisodeDataset
 from collect.episode import ELEMENT_VOCABULARY
 from collect.files import recorded_path
 from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
+from vpgo.device import resolve_device
 from vpgo.metrics import (LPIPS, MIN_FRAMES, RESIZE_METHOD, MetricUnavailable, frechet_distance, i3d_features,
                           load_i3d, masked_psnr, psnr, ssim)
 from vpgo.model import VPGO
-from vpgo.train import resolve_device
 
 FRAME_METRICS = ("psnr", "ssim", "lpips", "object_psnr")
 ALL_METRICS = (*FRAME_METRICS, "fvd")

@@ -38,6 +38,7 @@ from tqdm import tqdm
 from collect.dataset import EpisodeDataset
 from collect.files import atomic_write
 from vpgo.checkpoint import check_same_config, load_checkpoint, save_checkpoint
+from vpgo.device import resolve_device
 from vpgo.metrics import masked_psnr, psnr
 from vpgo.model import CONFIGS, VPGO, VPGOConfig
 
@@ -192,27 +193,40 @@ def _distributed() -> tuple[int, int, int]:
     return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
 
 
-def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError("--device cuda: no CUDA device is available to this torch")
-        return torch.device("cuda", local_rank)
-    return torch.device("cpu")
+@dataclass
+class TrainingState:
+    """Everything a run needs and a checkpoint restores; ``step`` counts optimiser steps."""
+
+    cfg: TrainConfig
+    device: torch.device
+    rank: int
+    world: int
+    model: VPGO
+    net: torch.nn.Module  # what the loss calls: the model, wrapped in DDP and/or compiled
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    scaler: torch.amp.GradScaler
+    train_set: EpisodeDataset
+    val_set: EpisodeDataset
+    sampler: DistributedSampler
+    step: int = 0
+    epoch: int = 0
+    batch_in_epoch: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
 
 
-def train(cfg: TrainConfig) -> dict:
-    """Train until ``cfg.steps``; returns the last logged metrics. Rank 0 writes everything."""
+def setup(cfg: TrainConfig) -> TrainingState:
+    """Data, model and optimiser of a run: fresh, from ``cfg.init``'s weights, or resumed
+    exactly from ``cfg.out``'s checkpoint (weights, optimiser, schedule, data position, RNG)."""
     rank, world, local_rank = _distributed()
     device = resolve_device(cfg.device, local_rank)
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-    main = rank == 0
-    out = Path(cfg.out)
     model_cfg = cfg.model_config()
     torch.manual_seed(cfg.seed + rank)
-
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
                                cache=cfg.cache, starts=cfg.windows)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
@@ -221,114 +235,126 @@ def train(cfg: TrainConfig) -> dict:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
-    batches_per_epoch = len(sampler) // cfg.batch_size
-
     model = VPGO(model_cfg).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / max(cfg.warmup, 1)))
     scaler = torch.amp.GradScaler(device.type, enabled=cfg.precision == "fp16")
-    step, epoch, batch_in_epoch = 0, 0, 0
-    checkpoint_path = out / "checkpoint.pt"
-    if cfg.resume:
-        state = load_checkpoint(checkpoint_path, device)
-        check_same_config(checkpoint_path, state["model_config"], asdict(model_cfg))
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        scaler.load_state_dict(state["scaler"])
-        step, epoch, batch_in_epoch = state["step"], state["epoch"], state["batch_in_epoch"]
-        torch.set_rng_state(state["rng"][rank % len(state["rng"])])
-    elif cfg.init:
-        state = load_checkpoint(cfg.init, device)
-        check_same_config(cfg.init, state["model_config"], asdict(model_cfg))
-        model.load_state_dict(state["model"])
-    if main:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
-        print(model.summary())
-        print(f"{len(train_set)} training windows from {len(train_set.episodes)} episodes, "
-              f"{len(val_set)} validation windows; {world} process(es) on {device}")
-
     net = DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None) \
         if world > 1 else model
-    forward_net = torch.compile(net) if cfg.compile else net
-    autocast_dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg.precision)
+    state = TrainingState(cfg, device, rank, world, model, torch.compile(net) if cfg.compile else net, optimizer,
+                          scheduler, scaler, train_set, val_set, sampler)
+    if cfg.resume:
+        path = Path(cfg.out) / "checkpoint.pt"
+        saved = load_checkpoint(path, device)
+        check_same_config(path, saved["model_config"], asdict(model_cfg))
+        model.load_state_dict(saved["model"])
+        optimizer.load_state_dict(saved["optimizer"])
+        scheduler.load_state_dict(saved["scheduler"])
+        scaler.load_state_dict(saved["scaler"])
+        state.step, state.epoch, state.batch_in_epoch = saved["step"], saved["epoch"], saved["batch_in_epoch"]
+        torch.set_rng_state(saved["rng"][rank % len(saved["rng"])])
+    elif cfg.init:
+        saved = load_checkpoint(cfg.init, device)
+        check_same_config(cfg.init, saved["model_config"], asdict(model_cfg))
+        model.load_state_dict(saved["model"])
+    return state
 
-    stop = {"signal": None}
 
-    def request_stop(signum, _frame):
-        stop["signal"] = signal.Signals(signum).name
+def save(state: TrainingState, path: Path) -> None:
+    """Checkpoint ``state`` to ``path`` (rank 0 writes; every rank's RNG state is kept)."""
+    rng = [torch.get_rng_state()]
+    if state.world > 1:
+        rng = [None] * state.world
+        dist.all_gather_object(rng, torch.get_rng_state())
+    if state.main:
+        cfg = state.cfg
+        save_checkpoint(path, {
+            "model": state.model.state_dict(), "optimizer": state.optimizer.state_dict(),
+            "scheduler": state.scheduler.state_dict(), "scaler": state.scaler.state_dict(), "step": state.step,
+            "epoch": state.epoch, "batch_in_epoch": state.batch_in_epoch, "rng": rng,
+            "model_config": asdict(state.model.cfg), "train_config": asdict(cfg),
+            "data": {"sources": list(cfg.data), "train_episodes": len(state.train_set.episodes),
+                     "train_windows": len(state.train_set)}})
 
-    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
 
-    def checkpoint(name: str = "checkpoint.pt") -> None:
-        rng = [torch.get_rng_state()]
-        if world > 1:
-            gathered = [None] * world
-            dist.all_gather_object(gathered, torch.get_rng_state())
-            rng = gathered
-        if main:
-            save_checkpoint(out / name, {
-                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(), "step": step, "epoch": epoch,
-                "batch_in_epoch": batch_in_epoch, "rng": rng, "model_config": asdict(model_cfg),
-                "train_config": asdict(cfg),
-                "data": {"sources": list(cfg.data), "train_episodes": len(train_set.episodes),
-                         "train_windows": len(train_set)}})
+def train_step(state: TrainingState, batch: dict) -> tuple[dict[str, torch.Tensor], float]:
+    """One optimiser step on ``batch``; returns the loss terms and the gradient norm."""
+    cfg = state.cfg
+    dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg.precision)
+    with torch.autocast(state.device.type, dtype=dtype, enabled=dtype is not None):
+        terms = loss_terms(state.net, batch, cfg, state.step)
+    if not torch.isfinite(terms["loss"]):
+        last = Path(cfg.out) / "checkpoint.pt"
+        raise TrainingDiverged(f"loss became {terms['loss'].item()} at step {state.step + 1}; stopped without "
+                               f"saving. The last good checkpoint is {last if last.exists() else 'none'}; "
+                               "try a lower --lr or --precision fp32")
+    state.optimizer.zero_grad(set_to_none=True)
+    state.scaler.scale(terms["loss"]).backward()
+    state.scaler.unscale_(state.optimizer)
+    grad_norm = torch.nn.utils.clip_grad_norm_(state.model.parameters(), cfg.grad_clip)
+    state.scaler.step(state.optimizer)
+    state.scaler.update()
+    state.scheduler.step()
+    state.step += 1
+    state.batch_in_epoch += 1
+    return terms, float(grad_norm)
 
-    val_loader = DataLoader(val_set, batch_size=cfg.batch_size, shuffle=False, num_workers=cfg.workers)
-    log = open_metrics_log(out / "metrics.jsonl", step) if main else None
-    bar = tqdm(total=cfg.steps, initial=step, disable=not (main and cfg.progress), unit="step", desc="train")
+
+def train(cfg: TrainConfig) -> dict:
+    """Train until ``cfg.steps``; returns the last logged metrics. Rank 0 writes everything.
+    SIGINT or SIGTERM stops after the current step with a checkpoint to resume from."""
+    state = setup(cfg)
+    out = Path(cfg.out)
+    if state.main:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+        print(state.model.summary())
+        print(f"{len(state.train_set)} training windows from {len(state.train_set.episodes)} episodes, "
+              f"{len(state.val_set)} validation windows; {state.world} process(es) on {state.device}")
+    stop: dict[str, str | None] = {"signal": None}
+    previous = {s: signal.signal(s, lambda signum, _: stop.update(signal=signal.Signals(signum).name))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    val_loader = DataLoader(state.val_set, batch_size=cfg.batch_size, shuffle=False, num_workers=cfg.workers)
+    log = open_metrics_log(out / "metrics.jsonl", state.step) if state.main else None
+    bar = tqdm(total=cfg.steps, initial=state.step, disable=not (state.main and cfg.progress), unit="step",
+               desc="train")
     metrics: dict = {}
-    start_time, start_step = time.perf_counter(), step
+    start_time, start_step = time.perf_counter(), state.step
+    batches_per_epoch = len(state.sampler) // cfg.batch_size
     try:
-        while step < cfg.steps and stop["signal"] is None:
-            sampler.set_epoch(epoch)
-            indices = list(sampler)[batch_in_epoch * cfg.batch_size: batches_per_epoch * cfg.batch_size]
-            loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=indices, num_workers=cfg.workers,
-                                drop_last=True)
+        while state.step < cfg.steps and stop["signal"] is None:
+            state.sampler.set_epoch(state.epoch)
+            indices = list(state.sampler)[state.batch_in_epoch * cfg.batch_size: batches_per_epoch * cfg.batch_size]
+            loader = DataLoader(state.train_set, batch_size=cfg.batch_size, sampler=indices,
+                                num_workers=cfg.workers, drop_last=True)
             for batch in loader:
-                batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-                with torch.autocast(device.type, dtype=autocast_dtype, enabled=autocast_dtype is not None):
-                    terms = loss_terms(forward_net, batch, cfg, step)
-                if not torch.isfinite(terms["loss"]):
-                    raise TrainingDiverged(
-                        f"loss became {terms['loss'].item()} at step {step + 1}; stopped without saving. "
-                        f"The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}; "
-                        "try a lower --lr or --precision fp32")
-                optimizer.zero_grad(set_to_none=True)
-                scaler.scale(terms["loss"]).backward()
-                scaler.unscale_(optimizer)
-                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-                scaler.step(optimizer)
-                scaler.update()
-                scheduler.step()
-                step += 1
-                batch_in_epoch += 1
+                terms, grad_norm = train_step(state, {k: v.to(state.device, non_blocking=True)
+                                                      for k, v in batch.items()})
+                step = state.step
                 bar.update(1)
                 if step % cfg.log_every == 0 or step == cfg.steps:
                     elapsed = time.perf_counter() - start_time
-                    metrics = {"step": step, **{k: v.item() for k, v in terms.items()},
-                               "grad_norm": float(grad_norm), "lr": scheduler.get_last_lr()[0],
-                               "samples_per_s": (step - start_step) * cfg.batch_size * world / elapsed}
+                    metrics = {"step": step, **{k: v.item() for k, v in terms.items()}, "grad_norm": grad_norm,
+                               "lr": state.scheduler.get_last_lr()[0],
+                               "samples_per_s": (step - start_step) * cfg.batch_size * state.world / elapsed}
                     bar.set_postfix(loss=f"{metrics['loss']:.4f}", l1=f"{metrics['l1']:.4f}")
-                if main and val_set.windows and (step % cfg.val_every == 0 or step == cfg.steps):
-                    metrics.update(validate(model, val_loader, cfg.context, device, cfg.val_windows,
+                if state.main and state.val_set.windows and (step % cfg.val_every == 0 or step == cfg.steps):
+                    metrics.update(validate(state.model, val_loader, cfg.context, state.device, cfg.val_windows,
                                             cfg.val_samples))
-                if main and metrics.get("step") == step:
+                if state.main and metrics.get("step") == step:
                     log.write(json.dumps(metrics) + "\n")
                     log.flush()
                 if step % cfg.checkpoint_every == 0:
-                    checkpoint()
+                    save(state, out / "checkpoint.pt")
                 if step >= cfg.steps or stop["signal"] is not None:
                     break
             else:
-                epoch, batch_in_epoch = epoch + 1, 0
-        checkpoint()
-        if step >= cfg.steps:
-            checkpoint("final.pt")
-        if main and stop["signal"]:
-            print(f"stopped by {stop['signal']} at step {step}; resume with --resume --out {out}")
+                state.epoch, state.batch_in_epoch = state.epoch + 1, 0
+        save(state, out / "checkpoint.pt")
+        if state.step >= cfg.steps:
+            save(state, out / "final.pt")
+        if state.main and stop["signal"]:
+            print(f"stopped by {stop['signal']} at step {state.step}; resume with --resume --out {out}")
     finally:
         bar.close()
         for s, handler in previous.items():
@@ -336,4 +362,3 @@ def train(cfg: TrainConfig) -> dict:
         if log:
             log.close()
     return metrics
-

@@ -1,6 +1,6 @@
 """A2: encoder depth, vgg16_conv3_3 vs vgg16_conv4_3 vs vgg19_conv4_4, same data and steps."""
 
-from common import BASELINE, data, evaluate, parser, table, train, write
+from scripts.experiments.common import BASELINE, data, evaluate, parser, table, train, write
 
 from vpgo.model import VPGOConfig
 

@@ -1,6 +1,6 @@
 """A3: with and without the robot's state (end-effector pose and opening) as input."""
 
-from common import BASELINE, data, evaluate, parser, table, train, write
+from scripts.experiments.common import BASELINE, data, evaluate, parser, table, train, write
 
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()

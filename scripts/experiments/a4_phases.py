@@ -1,6 +1,6 @@
 """A4: per-stage metrics (approaching, grasping, moving, average, final goal) on grasp episodes."""
 
-from common import BASELINE, data, evaluate, parser, train, write
+from scripts.experiments.common import BASELINE, data, evaluate, parser, train, write
 
 from vpgo.report import phase_table
 

@@ -3,7 +3,7 @@ files via --random-data) and fine-tuned on grasp data, with the same fine-tuning
 
 import shutil
 
-from common import BASELINE, data, evaluate, parser, train, write
+from scripts.experiments.common import BASELINE, data, evaluate, parser, train, write
 
 from vpgo.report import stage_comparison_table
 

@@ -18,8 +18,7 @@ from pathlib import Path
 
 from vpgo.report import cell
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from machine import machine  # noqa: E402
+from benchmarks.machine import invocation, machine
 
 BIN = Path(sys.executable).parent
 # The default model (actions only, the config's own encoder, grasp data, the scale's steps):
@@ -107,7 +106,6 @@ def table(rows: dict[str, dict]) -> str:
 
 
 def write(args, title: str, body: str) -> None:
-    command = shlex.join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
-    text = f"# {title}\n\nMade by `python {command}` (scale {args.scale}) on {machine()}.\n\n{body}\n"
+    text = f"# {title}\n\nMade by `{invocation()}` (scale {args.scale}) on {machine()}.\n\n{body}\n"
     (args.out / f"{Path(sys.argv[0]).stem}.md").write_text(text)
     print(text)

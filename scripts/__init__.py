@@ -1,0 +1,1 @@
+"""Pipeline and experiment scripts: run from the repository root as ``python -m scripts.NAME``."""

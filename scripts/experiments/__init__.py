@@ -1,0 +1,1 @@
+"""The paper's experiments A2-A5: ``python -m scripts.experiments.NAME``."""
