@@ -10,6 +10,7 @@ from collect.files import PathArgumentError, input_file, output_file, output_fol
 from planner.cost import COSTS
 from planner.goals import SUCCESS_RADIUS, GoalError
 from planner.mpc import PLANNERS, MPCConfig
+from planner.predictor import PRECISIONS, ModelMismatch
 from planner.semantic import PROPOSALS, parse_element_names
 
 
@@ -32,16 +33,18 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost)
     parser.add_argument("--radius", type=float, default=SUCCESS_RADIUS, help="success radius (m)")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    parser.add_argument("--precision", choices=PRECISIONS, default=MPCConfig.precision,
+                        help="of the model's predictions: bf16 autocast (faster) or fp32")
     parser.add_argument("--out", required=True, help="output directory")
     args = parser.parse_args(argv)
     if args.max_steps < 1 or (args.samples is not None and args.samples < 2):
         parser.error("--max-steps must be at least 1 and --samples at least 2")
 
-    from planner.predictor import ModelMismatch
     from planner.run import run_visual_mpc
     from vpgo.checkpoint import CheckpointError
 
-    cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples)
+    cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples,
+                    precision=args.precision)
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
