@@ -4,8 +4,9 @@
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
 executes its movements (replanning the rest after the elements named in the planner's
 ``replan_after``), then plans the next from what still differs while the step budget
-lasts, the observed cost keeps falling (``action_patience``) and the best plan is
-predicted to end closer to the goal than staying still. Two baselines use no model:
+lasts, some of the image still differs from the goal (``done_pixels``), the observed
+cost keeps falling (``action_patience``) and the best plan is predicted to end closer
+to the goal than staying still. Two baselines use no model:
 ``proposals`` executes the goal image's most central proposal (see
 :mod:`planner.proposals`), ``random`` acts from the planners' initial action distribution.
 """
@@ -23,6 +24,7 @@ from planner.cost import goal_cost
 from planner.goals import start_episode
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
 from planner.predictor import Imagination
+from planner.proposals import difference_mask
 from planner.semantic import SemanticPlan, SemanticPlanner, SemanticPlannerConfig
 from sim.env import PandaHeapEnv
 
@@ -36,6 +38,7 @@ class MPCConfig:
     max_steps: int = 135  # environment steps after the still start: room for three grasp-and-moves of ~45
     patience: int = 10  # cem/icem stop when the observed cost has not improved for this many steps
     action_patience: int = 2  # semantic stops when it has not improved for this many actions
+    done_pixels: int = 10  # ... and when fewer pixels than this differ from the goal (planner.proposals)
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
@@ -154,6 +157,9 @@ class VisualMPC:
         planner = SemanticPlanner(self.imagination, self.cost, self.cfg.semantic, goal_image=self.goal_image)
         best, since_best = trajectory.costs[-1], 0
         while True:
+            if difference_mask(trajectory.frames[-1], self.goal_image).sum() < self.cfg.done_pixels:
+                trajectory.stop_reason = "the scene looks like the goal image"
+                return
             if self.cfg.planner == "proposals":
                 result = planner.central_proposal(self.env, trajectory.frames[-1])
             else:

@@ -6,8 +6,9 @@ cloud, which gives its height, the closing yaw and the finger opening (the colle
 heuristic); the collection hierarchy decomposes it into elementary movements, and
 VP-GO predicts the whole sequence. The first iteration draws grasp points and targets
 from what differs between the current and the goal image (:mod:`planner.proposals`),
-or, with ``proposals="uniform"`` or nothing to read, grasp points uniformly from the
-point cloud and targets from the workspace; later ones refit a Gaussian to the elites.
+their centre among them (what the no-model baseline executes), or, with
+``proposals="uniform"`` or nothing to read, grasp points uniformly from the point
+cloud and targets from the workspace; later ones refit a Gaussian to the elites.
 
 Replanning part-way (``plan(..., committed=action, from_element=k)``) keeps what the
 executed elements committed to (grasp point, yaw, opening) and searches the target
@@ -107,20 +108,26 @@ class SemanticPlanner:
             return rng.uniform(low, high, (n, 2))
         return np.clip(proposals.target_points[rng.integers(len(proposals.target_points), size=n), :2], low, high)
 
+    @staticmethod
+    def central_theta(env: PandaHeapEnv, points: np.ndarray, proposals: Proposals) -> np.ndarray:
+        """Parameters (gx, gy, tx, ty, dyaw) of the proposals' centre: the medoid of the grasp
+        proposals (else of the heap) and of the target proposals (else the workspace centre)."""
+        grasps = proposals.grasp_points if len(proposals.grasp_points) else points
+        target = medoid(proposals.target_points[:, :2]) if len(proposals.target_points) else \
+            np.mean([env.workspace_low[:2], env.workspace_high[:2]], axis=0)
+        return np.array([*medoid(grasps[:, :2]), *target, 0.0])
+
     def central_proposal(self, env: PandaHeapEnv, frame: np.ndarray) -> SemanticPlan | None:
-        """The goal image's most central proposal, unpredicted (the no-model baseline): the medoid
-        of the grasp proposals and of the target proposals; None when the heap looks empty."""
+        """The goal image's most central proposal, unpredicted (the no-model baseline); None
+        when the heap looks empty."""
         started = time.perf_counter()
         points = heap_points(env, self.sampler)
         if len(points) == 0:
             return None
         proposals = propose(env, points, frame, self.goal_image, self.proposal_cfg)
-        grasps = proposals.grasp_points if len(proposals.grasp_points) else points
-        targets = proposals.target_points if len(proposals.target_points) else \
-            np.array([[*np.mean([env.workspace_low[:2], env.workspace_high[:2]], axis=0), 0.0]])
-        action = self.candidate(env, points, np.array([*medoid(grasps[:, :2]), *medoid(targets[:, :2]), 0.0]))
-        movements = elementary_movements(env, action)
-        return SemanticPlan(action, movements, 0, None, float("nan"), 0, time.perf_counter() - started, [])
+        action = self.candidate(env, points, self.central_theta(env, points, proposals))
+        return SemanticPlan(action, elementary_movements(env, action), 0, None, float("nan"), 0,
+                            time.perf_counter() - started, [])
 
     def target(self, env: PandaHeapEnv, xy: np.ndarray) -> np.ndarray:
         """The drop point (m) over ``xy``, clipped to the workspace."""
@@ -151,6 +158,8 @@ class SemanticPlanner:
             thetas = np.column_stack([self.draw_grasps(points, proposals, cfg.candidates, rng),
                                       self.draw_targets(env, proposals, cfg.candidates, rng),
                                       rng.normal(0.0, cfg.yaw_std, cfg.candidates)])
+            if proposals is not None:
+                thetas[0] = self.central_theta(env, points, proposals)  # the no-model baseline's choice
             kind = SEMANTIC_ACTIONS[cfg.kind]
 
             def make(theta: np.ndarray) -> SemanticAction:

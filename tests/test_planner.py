@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from collect.episode import ELEMENT_VOCABULARY
-from collect.hierarchy import GRASP_AND_MOVE, SemanticAction
+from collect.hierarchy import GRASP_AND_MOVE, MAX_REST_EXTENSION, SemanticAction
 from planner.cost import goal_cost
 from collect.grasp_sampler import SamplerConfig, heap_points, object_at
 from planner.goals import (PERTURBATION, GoalError, judge, make_goal, perturbed_action, read_goal_image,
@@ -171,8 +171,10 @@ def test_semantic_replanning_keeps_the_grasp_and_searches_only_the_rest(goal_tas
     assert (first["from_element"], again["from_element"]) == (0, GRASP_AND_MOVE.element_names.index("lift") + 1)
     assert again["grasp_point"] == first["grasp_point"] and again["yaw"] == first["yaw"]
     assert trajectory.rollouts[:2] == [3, 3] and len(trajectory.plan_seconds) >= 2
-    # The replanned rest is executed: the episode goes on to the drop, with a prediction for every step.
-    assert len(trajectory.actions) - 1 >= 37 and all(p is not None for p in trajectory.predicted[2:])
+    # The replanned rest is executed: the episode goes on to the drop, with a prediction for every
+    # planned step (the rest's extension while the heap still moves was not planned, nor predicted).
+    assert len(trajectory.actions) - 1 >= 40 and all(p is not None for p in trajectory.predicted[2:42])
+    assert sum(p is None for p in trajectory.predicted[2:]) <= MAX_REST_EXTENSION
     with pytest.raises(ValueError, match="--replan-after must name elements of grasp_and_move"):
         VisualMPC(env, None, iio.imread(goal_task[0]), replace(cfg, semantic=SemanticPlannerConfig(
             replan_after=("rest",))))
@@ -279,3 +281,17 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
     assert trajectory.semantic_actions[0]["grasp_point"] == list(missed.grasp_point)
     assert judge(env, goal)["success"]
     env.close()
+
+
+def test_goal_costs_score_what_they_say():
+    goal = torch.zeros(3, 4, 5)
+    frames = torch.zeros(2, 1, 3, 3, 4, 5)  # (candidates, samples, frames, 3, h, w)
+    frames[0, 0, :2] = 0.5  # candidate 0: wrong on the way, right at the end
+    frames[1, 0, 2] = 0.1  # candidate 1: right on the way, a little wrong at the end
+    last_only = goal_cost(frames, goal, "l2", final_weight=1.0)
+    assert last_only.tolist() == pytest.approx([0.0, 0.01])
+    assert goal_cost(frames, goal, "l1", final_weight=1.0).tolist() == pytest.approx([0.0, 0.1])
+    summed = goal_cost(frames, goal, "l2_sum")  # VP2: every frame, summed over pixels
+    assert summed.tolist() == pytest.approx([2 * 60 * 0.25, 60 * 0.01])
+    with pytest.raises(ValueError, match="cost must be one of"):
+        goal_cost(frames, goal, "l3")
