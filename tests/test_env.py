@@ -149,3 +149,21 @@ def test_actions_to_respects_step_bounds():
     moves = np.array(steps)
     assert np.all(np.abs(moves[:, :3]) <= 0.03 + 1e-12) and np.all(np.abs(moves[:, 3]) <= 0.2 + 1e-12)
     np.testing.assert_allclose(moves[:, :4].sum(axis=0), [0.1, -0.05, 0.0, 0.5])
+
+
+def test_camera_projection_inverts_back_projection():
+    from sim.camera import pixel_points, pixels_to_plane, project_points
+
+    env = PandaHeapEnv()
+    env.reset(seed=0)
+    intrinsics, pose = env.camera_intrinsics(48, 64), env.camera_pose()
+    depth = env.render(48, 64, depth=True)
+    points = pixel_points(depth, intrinsics, *pose)  # (48, 64, 3)
+    v, u = np.indices(depth.shape)
+    np.testing.assert_allclose(project_points(points.reshape(-1, 3), intrinsics, *pose),
+                               np.column_stack([u.ravel() + 0.5, v.ravel() + 0.5]), atol=1e-6)
+    on_plane = pixels_to_plane(np.argwhere(np.ones_like(depth, bool)), intrinsics, *pose, height=0.1)
+    assert np.allclose(on_plane[:, 2], 0.1)
+    np.testing.assert_allclose(project_points(on_plane, intrinsics, *pose),
+                               np.column_stack([u.ravel() + 0.5, v.ravel() + 0.5]), atol=1e-6)
+    env.close()
