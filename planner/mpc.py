@@ -206,12 +206,12 @@ class VisualMPC:
             now = names[result.from_element: len(names) if pause is None else pause + 1]
             count = next((k for k, m in enumerate(result.movements) if m.element not in now), len(result.movements))
             predicted = [] if result.predicted is None else [_uint8(p) for p in result.predicted[:count]]
+            first = len(trajectory.actions)
 
             def act(movement: Movement) -> None:
                 k = len(trajectory.actions) - first
                 self._act(trajectory, movement.action, predicted[k] if k < len(predicted) else None)
 
-            first = len(trajectory.actions)
             perform(self.env, result.movements[:count], act)
             if pause is None:
                 return True
