@@ -20,36 +20,11 @@ import os
 import shlex
 import subprocess
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
+from scripts.scales import SCALES, Scale
+
 BIN = Path(sys.executable).parent
-
-
-@dataclass(frozen=True)
-class Scale:
-    random_episodes: int
-    grasp_episodes: int
-    shards: int  # collection shards (array-job tasks on a cluster)
-    config: str
-    pretrain_steps: int
-    finetune_steps: int
-    batch_size: int
-    processes: str  # torchrun --nproc_per_node ("gpu": all GPUs)
-    precision: str
-    eval_samples: int
-    eval_sequences: int
-    fvd_samples: int | None
-    planner: list[str]
-
-
-SCALES = {
-    "smoke": Scale(6, 6, 2, "tiny", 4, 4, 2, "2", "fp32", 2, 3, 1,
-                   ["--planner", "cem", "--samples", "8", "--iterations", "1", "--max-steps", "1"]),
-    "cpu": Scale(500, 500, 1, "small", 2000, 2000, 16, "1", "fp32", 20, 256, 2, ["--planner", "semantic"]),
-    "paper": Scale(5000, 5000, 1, "paper", 400_000, 100_000, 16, "gpu", "bf16", 100, 256, None,
-                   ["--planner", "semantic", "--samples", "64", "--model-samples", "4", "--device", "cuda"]),
-}
 
 
 def stages(scale: Scale, out: Path, pretrain_data: str | None) -> list[tuple[str, list[str], Path]]:
@@ -81,7 +56,6 @@ def stages(scale: Scale, out: Path, pretrain_data: str | None) -> list[tuple[str
     plan = [("make goal", [str(BIN / "make-goal"), "--seed", "1000", "--out", str(out / "goal" / "goal.png")],
              out / "goal" / "goal.json")]
     pretrain_source = pretrain_data or str(out / "random_episodes")
-    fvd = ["--fvd-samples", str(scale.fvd_samples)] if scale.fvd_samples else []
     return [
         *([] if pretrain_data else collect("random", scale.random_episodes)),
         *collect("grasp", scale.grasp_episodes),
@@ -89,7 +63,7 @@ def stages(scale: Scale, out: Path, pretrain_data: str | None) -> list[tuple[str
         train("finetune", str(out / "grasp_episodes"), scale.finetune_steps, out / "pretrain" / "final.pt"),
         ("evaluate", [str(BIN / "evaluate-vpgo"), "--checkpoint", str(out / "finetune" / "final.pt"), "--data",
                       str(out / "grasp_episodes"), "--split", "all" if scale.grasp_episodes < 100 else "test",
-                      "--samples", str(scale.eval_samples), "--sequences", str(scale.eval_sequences), *fvd,
+                      *scale.evaluation(),
                       "--out", str(out / "evaluation"), *seed_args], out / "evaluation" / "report.md"),
         *plan,
         ("plan", [str(BIN / "run-visual-mpc"), "--goal", str(out / "goal" / "goal.png"), "--checkpoint",

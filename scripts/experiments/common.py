@@ -13,35 +13,16 @@ import json
 import shlex
 import subprocess
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
-from vpgo.report import cell
-
 from benchmarks.machine import invocation, machine
+from scripts.scales import SCALES
+from vpgo.report import cell
 
 BIN = Path(sys.executable).parent
 # The default model (actions only, the config's own encoder, grasp data, the scale's steps):
 # A2's vgg19_conv4_4 row, A3's actions row, A4's model and A5's from-scratch row.
 BASELINE = "scratch"
-
-
-@dataclass(frozen=True)
-class Scale:
-    episodes: int
-    config: str
-    steps: int
-    batch_size: int
-    samples: int
-    sequences: int
-    fvd_samples: int
-
-
-SCALES = {
-    "smoke": Scale(6, "tiny", 4, 2, 2, 3, 1),
-    "cpu": Scale(500, "small", 2000, 16, 10, 256, 1),
-    "paper": Scale(5000, "paper", 400_000, 16, 100, 256, 100),
-}
 
 
 def parser(description: str) -> argparse.ArgumentParser:
@@ -64,7 +45,9 @@ def data(args, policy: str) -> str:
         return given
     folder = args.out / "data" / policy
     if not (folder / "summary.json").is_file():
-        run([str(BIN / "collect-episodes"), "--n", str(SCALES[args.scale].episodes), "--policy", policy,
+        scale = SCALES[args.scale]
+        n = scale.grasp_episodes if policy == "grasp" else scale.random_episodes
+        run([str(BIN / "collect-episodes"), "--n", str(n), "--policy", policy,
              "--out", str(folder), "--seed", "0", "--quiet"])
     return str(folder)
 
@@ -75,7 +58,7 @@ def train(args, name: str, data_dir: str, extra: list[str] = (), steps: int | No
     if not final.is_file():
         resume = ["--resume"] if (run_dir / "checkpoint.pt").is_file() else []
         run([str(BIN / "train-vpgo"), "--data", data_dir, "--out", str(run_dir), "--config", scale.config,
-             "--steps", str(steps or scale.steps), "--batch-size", str(scale.batch_size), "--seed", "0",
+             "--steps", str(steps or scale.pretrain_steps), "--batch-size", str(scale.batch_size), "--seed", "0",
              "--cache", *extra, *resume])
     return final
 
@@ -83,10 +66,9 @@ def train(args, name: str, data_dir: str, extra: list[str] = (), steps: int | No
 def evaluate(args, name: str, checkpoint: Path, data_dir: str) -> dict:
     scale, report = SCALES[args.scale], args.out / name / "evaluation"
     if not (report / "metrics.json").is_file():
-        split = "all" if scale.episodes < 100 else "test"
+        split = "all" if scale.grasp_episodes < 100 else "test"
         run([str(BIN / "evaluate-vpgo"), "--checkpoint", str(checkpoint), "--data", data_dir, "--split", split,
-             "--samples", str(scale.samples), "--sequences", str(scale.sequences), "--fvd-samples",
-             str(scale.fvd_samples), "--seed", "0", "--out", str(report)])
+             *scale.evaluation(), "--seed", "0", "--out", str(report)])
     return json.loads((report / "metrics.json").read_text())
 
 
