@@ -85,24 +85,24 @@ def output_file(flag: str, path: str | Path) -> Path:
     return path
 
 
+def _existing(flag: str, path: str | Path, folder: bool, expected: str) -> Path:
+    path = Path(path)
+    kind, other = ("folder", "file") if folder else ("file", "folder")
+    if path.exists() and path.is_dir() != folder:
+        raise PathArgumentError(f"{flag} {path}: is a {other}; expected {expected}")
+    if not path.exists():
+        raise PathArgumentError(f"{flag} {path}: no such {kind}; expected {expected}")
+    return path
+
+
 def input_file(flag: str, path: str | Path, what: str) -> Path:
     """``path`` if it is an existing file; ``what`` names the expected content."""
-    path = Path(path)
-    if path.is_dir():
-        raise PathArgumentError(f"{flag} {path}: is a folder; expected {what}")
-    if not path.is_file():
-        raise PathArgumentError(f"{flag} {path}: no such file; expected {what}")
-    return path
+    return _existing(flag, path, False, what)
 
 
 def input_folder(flag: str, path: str | Path, what: str) -> Path:
     """``path`` if it is an existing folder; ``what`` names the expected content."""
-    path = Path(path)
-    if path.is_file():
-        raise PathArgumentError(f"{flag} {path}: is a file; expected a folder of {what}")
-    if not path.is_dir():
-        raise PathArgumentError(f"{flag} {path}: no such folder; expected a folder of {what}")
-    return path
+    return _existing(flag, path, True, f"a folder of {what}")
 
 
 def input_path(flag: str, path: str | Path, what: str) -> Path:
