@@ -12,6 +12,8 @@ Episodes are shaped for planning: they open with :data:`STILL_STEPS` still steps
 arm back to the pose it started from ("retreat", clear of the box) and waiting
 until the heap is at rest ("rest": at least its dwell, then while any object moves
 faster than :data:`REST_SPEED`, at most :data:`MAX_REST_EXTENSION` more steps).
+:func:`elementary_movements` decomposes an action from the environment's pose and
+:func:`perform` executes movements, extending such a rest.
 """
 
 from __future__ import annotations
@@ -63,8 +65,9 @@ class SemanticActionType:
         return tuple(e.name for e in self.elements)
 
 
-# The paper's "grasp and move" (about 30 frames with the default movement counts), then
-# back to the start pose and still until the heap rests: about 45 frames.
+# The paper's "grasp and move" (about 33 frames with the default movement counts; the
+# object is lowered to its drop point before release, so it lands where it was put), then
+# back to the start pose and still until the heap rests: 43 frames and more.
 GRASP_AND_MOVE = SemanticActionType("grasp_and_move", (
     Element("approach", "grasp", "above", PRESHAPE, movements=7),
     Element("grasp", "grasp", "at", PRESHAPE, movements=5, dwell=3, dwell_gripper=CLOSED),
