@@ -62,3 +62,23 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
     log = experiment("a4_phases")
     assert "train-vpgo" not in log and "evaluate-vpgo" not in log and "| final goal |" in log
     assert (tmp_path / "a4_phases.md").is_file()
+
+
+@pytest.mark.slow
+def test_the_foresight_experiment_trains_each_option_for_whole_actions(tmp_path):
+    import subprocess
+
+    from scripts.experiments.foresight import HORIZON, VARIANTS
+
+    subprocess.run([sys.executable, "-m", "scripts.experiments.foresight", "--scale", "smoke", "--out", str(tmp_path)],
+                   check=True, capture_output=True, cwd=Path(__file__).resolve().parents[1])
+    table = (tmp_path / "foresight.md").read_text()
+    assert all(f"| {name} | " in table for name in VARIANTS)
+    for index, options in enumerate(VARIANTS.values()):
+        saved = load_checkpoint(tmp_path / f"foresight_{index}" / "final.pt")
+        train, model = saved["train_config"], saved["model_config"]
+        assert (train["windows"], train["horizon"], model["skips"]) == ("action", HORIZON, options["skips"])
+        assert train["change_weight"] == float(options["change-weight"]) and train["free_bits"] == float(
+            options["free-bits"]) and train["own_frames"] == float(options["own-frames"])
+        metrics = json.loads((tmp_path / f"foresight_{index}" / "evaluation" / "metrics.json").read_text())
+        assert metrics["protocol"]["horizon"] == HORIZON and "object_psnr" in metrics["results"]["model"]

@@ -53,6 +53,7 @@ def data(args, policy: str) -> str:
 
 
 def train(args, name: str, data_dir: str, extra: list[str] = (), steps: int | None = None) -> Path:
+    """A model trained at the scale (``extra`` flags come last, so they override); reused when done."""
     scale, run_dir = SCALES[args.scale], args.out / name
     final = run_dir / "final.pt"
     if not final.is_file():
@@ -63,12 +64,13 @@ def train(args, name: str, data_dir: str, extra: list[str] = (), steps: int | No
     return final
 
 
-def evaluate(args, name: str, checkpoint: Path, data_dir: str) -> dict:
+def evaluate(args, name: str, checkpoint: Path, data_dir: str, extra: list[str] = ()) -> dict:
+    """The scale's evaluation of ``checkpoint``; ``extra`` flags come last, so they override."""
     scale, report = SCALES[args.scale], args.out / name / "evaluation"
     if not (report / "metrics.json").is_file():
         split = "all" if scale.grasp_episodes < 100 else "test"
         run([str(BIN / "evaluate-vpgo"), "--checkpoint", str(checkpoint), "--data", data_dir, "--split", split,
-             *scale.evaluation(), "--seed", "0", "--out", str(report)])
+             *scale.evaluation(), "--seed", "0", "--out", str(report), *extra])
     return json.loads((report / "metrics.json").read_text())
 
 
