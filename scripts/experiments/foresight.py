@@ -43,16 +43,20 @@ if __name__ == "__main__":
     p = parser(__doc__)
     p.add_argument("--steps", type=int, default=None, help="training steps per variant (default: the scale's)")
     p.add_argument("--batch-size", type=int, default=None, help="per variant (default: the scale's)")
+    p.add_argument("--sequences", type=int, default=None, help="evaluated windows (default: the scale's)")
+    p.add_argument("--samples", type=int, default=None, help="samples per window (default: the scale's)")
     args = p.parse_args()
     grasp = data(args, "grasp")
     batch = ["--batch-size", str(args.batch_size)] if args.batch_size else []
+    evaluation = ["--horizon", str(HORIZON), "--metrics", "psnr,object_psnr"] + [
+        item for flag, value in (("--sequences", args.sequences), ("--samples", args.samples)) if value
+        for item in (flag, str(value))]
     lines = ["| training | PSNR average | copy last frame | best - average (dB) | object PSNR moving | copy | "
              "shuffled | object PSNR final goal | copy | shuffled |", "|---" * 10 + "|"]
     for index, (name, options) in enumerate(VARIANTS.items()):
         run = f"foresight_{index}"
         checkpoint = train(args, run, grasp, flags(options, args.steps) + batch, args.steps)
-        results = evaluate(args, run, checkpoint, grasp, ["--horizon", str(HORIZON),
-                                                          "--metrics", "psnr,object_psnr"])["results"]
+        results = evaluate(args, run, checkpoint, grasp, evaluation)["results"]
         lines.append(row(name, results))
     write(args, "Foresight of whole actions: training options against the paper's",
           "Object PSNR: inside the mask of the objects that move (average of the samples, dB).\n\n"
