@@ -157,7 +157,8 @@ class VisualMPC:
         planner = SemanticPlanner(self.imagination, self.cost, self.cfg.semantic, goal_image=self.goal_image)
         best, since_best = trajectory.costs[-1], 0
         while True:
-            if difference_mask(trajectory.frames[-1], self.goal_image).sum() < self.cfg.done_pixels:
+            if difference_mask(trajectory.frames[-1], self.goal_image, planner.proposal_cfg).sum() < \
+                    self.cfg.done_pixels:
                 trajectory.stop_reason = "the scene looks like the goal image"
                 return
             if self.cfg.planner == "proposals":
