@@ -1,4 +1,4 @@
-"""Command lines: ``collect-episodes`` and ``inspect-episodes`` (thin wrappers)."""
+"""Command lines: ``collect-episodes``, ``inspect-episodes`` and ``export-episodes`` (thin wrappers)."""
 
 from __future__ import annotations
 
@@ -93,3 +93,29 @@ def inspect_main(argv: list[str] | None = None) -> None:
     print(report["text"])
     print(f"contact sheet: {report['contact_sheet']}")
     print(f"animation:     {report['gif']}")
+
+
+def export_main(argv: list[str] | None = None) -> None:
+    from collect.lerobot_export import VIDEO_CODECS
+
+    parser = argparse.ArgumentParser(prog="export-episodes", description="Write our episodes in another format.")
+    parser.add_argument("--format", choices=("lerobot",), required=True, help="lerobot: a LeRobotDataset v3.0 folder")
+    parser.add_argument("--data", type=Path, required=True, help="directory of our episode files (.hdf5)")
+    parser.add_argument("--out", type=Path, required=True, help="folder to write (replaced when complete)")
+    parser.add_argument("--video-codec", choices=tuple(VIDEO_CODECS), default="h264-lossless",
+                        help="h264-lossless reads back bit-exact; av1 is LeRobot's default and lossy")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+
+    from collect.dataset import find_episode_files
+    from collect.episode_file import EpisodeFileError
+    from collect.lerobot_export import export_lerobot
+
+    try:
+        input_folder("--data", args.data, "episode files (.hdf5)")
+        output_folder("--out", args.out)
+        info = export_lerobot(find_episode_files([args.data]), args.out, args.video_codec, progress=not args.quiet)
+    except (EpisodeFileError, PathArgumentError, ValueError) as error:
+        sys.exit(f"export-episodes: {error}")
+    print(f"{info['total_episodes']} episodes, {info['total_frames']} frames written to {args.out} "
+          f"(LeRobotDataset {info['codebase_version']})")

@@ -1,4 +1,5 @@
-"""PyTorch dataset of fixed-length windows from our episode files and real RoboNet files.
+"""PyTorch dataset of fixed-length windows from our episode files, real RoboNet files and
+LeRobotDataset folders (``collect.lerobot``; a source directory with a ``meta/`` folder is one).
 
 A window is ``context + horizon`` consecutive frames with the actions between
 them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
@@ -32,6 +33,7 @@ import torch
 from torch.utils.data import Dataset
 
 from collect.episode_file import EpisodeFileError, episode_length, open_episode, read_frames, read_segmentation
+from collect.lerobot import LeRobotEpisode, LeRobotFolder, LeRobotKeys, is_lerobot_folder
 
 WINDOW_STARTS = ("any", "action")
 SPLITS = {"train": (0.0, 0.9), "val": (0.9, 0.95), "test": (0.95, 1.0), "all": (0.0, 1.0)}
@@ -75,11 +77,8 @@ def to_five_states(states: np.ndarray) -> np.ndarray:
     return fixed
 
 
-def _action_starts(f: h5py.File) -> tuple[int, ...]:
-    if "policy/semantic_index" not in f:
-        return ()
-    index = f["policy/semantic_index"][:]
-    return tuple(int(t) for t in np.flatnonzero((index >= 0) & (np.diff(index, prepend=-1) != 0)))
+def _action_starts(semantic_index: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(t) for t in np.flatnonzero((semantic_index >= 0) & (np.diff(semantic_index, prepend=-1) != 0)))
 
 
 @dataclass(frozen=True)
@@ -90,6 +89,7 @@ class EpisodeInfo:
     segmented: bool
     action_starts: tuple[int, ...]  # first step of each semantic action (empty when unlabelled)
     whole_video: bool  # mp4: decoding any frame decodes the whole video, so keep it decoded
+    lerobot: tuple[LeRobotFolder, LeRobotEpisode] | None = None  # an episode of a LeRobotDataset folder
 
 
 class EpisodeDataset(Dataset):
@@ -101,25 +101,36 @@ class EpisodeDataset(Dataset):
 
     def __init__(self, sources: list[str | Path], split: str = "train", context: int = 2, horizon: int = 10,
                  image_size: tuple[int, int] = (48, 64), stride: int = 1, cache: bool = False,
-                 skip_bad: bool = False, object_masks: bool = False, starts: str = "any"):
+                 skip_bad: bool = False, object_masks: bool = False, starts: str = "any",
+                 lerobot: LeRobotKeys = LeRobotKeys()):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {tuple(SPLITS)}, got {split!r}")
         if starts not in WINDOW_STARTS:
             raise ValueError(f"--windows must be one of {WINDOW_STARTS}, got {starts!r}")
         self.window, self.context = context + horizon, context
         self.image_size, self.cache, self.object_masks = image_size, cache, object_masks
-        files = [p for p in find_episode_files(sources) if split == "all" or split_of(p) == split]
+        folders = [s for s in sources if is_lerobot_folder(s)]
+        files = [p for p in find_episode_files([s for s in sources if s not in folders])
+                 if split == "all" or split_of(p) == split]
         self.episodes: list[EpisodeInfo] = []
         for path in files:
             try:
                 with open_episode(path) as f:
+                    starts_of = _action_starts(f["policy/semantic_index"][:]) if "policy/semantic_index" in f else ()
                     self.episodes.append(EpisodeInfo(path, episode_length(f, path), "policy/element_index" in f,
-                                                     "env/cam0_segmentation" in f, _action_starts(f),
+                                                     "env/cam0_segmentation" in f, starts_of,
                                                      "frames" in f["env/cam0_video"]))
             except EpisodeFileError as error:
                 if not skip_bad:
                     raise
                 warnings.warn(f"skipping {error}", stacklevel=2)
+        for root in folders:
+            folder = LeRobotFolder(root, lerobot)
+            semantic = folder.semantic_indices()
+            self.episodes += [EpisodeInfo(folder.root / ep.name, ep.length, folder.labelled, False,
+                                          _action_starts(semantic[ep.index]) if ep.index in semantic else (),
+                                          True, (folder, ep))
+                              for ep in folder.episodes if split == "all" or split_of(ep.name) == split]
         if starts == "any":
             self.windows = [(i, start) for i, ep in enumerate(self.episodes)
                             for start in range(0, ep.length - self.window + 1, stride)]
@@ -127,6 +138,7 @@ class EpisodeDataset(Dataset):
             self.windows = [(i, start) for i, ep in enumerate(self.episodes)
                             for start in ([a + 1 - context for a in ep.action_starts] or [0])
                             if 0 <= start and start + self.window <= ep.length]
+        self.too_short = sum(ep.length < self.window for ep in self.episodes)  # episodes with no window
         self._pid, self._handles, self._memory = os.getpid(), {}, {}
 
     def __len__(self) -> int:
@@ -140,25 +152,32 @@ class EpisodeDataset(Dataset):
         return self._handles[path]
 
     def _read(self, info: EpisodeInfo, start: int, stop: int) -> dict[str, np.ndarray]:
-        f = self._file(info.path)
-        frames = read_frames(f, info.path, start, stop)
+        if info.lerobot is not None:
+            folder, episode = info.lerobot
+            item = folder.read(episode)
+            frames, states = item["images"][start:stop], item["states"][start:stop]
+            actions, labels = item["actions"][start: stop - 1], item["labels"][start: stop - 1]
+        else:
+            f = self._file(info.path)
+            frames = read_frames(f, info.path, start, stop)
+            states = np.asarray(f["env/state"][start:stop], dtype=np.float64)
+            actions = np.asarray(f["policy/actions"][start: stop - 1], dtype=np.float64)
+            labels = (f["policy/element_index"][start: stop - 1] if info.labelled
+                      else np.full(stop - start - 1, -1))
         if frames.shape[1:3] != self.image_size:
             h, w = self.image_size
             frames = np.stack([cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA) for im in frames])
-        states = np.asarray(f["env/state"][start:stop], dtype=np.float64)
-        actions = np.asarray(f["policy/actions"][start: stop - 1], dtype=np.float64)
-        labels = (f["policy/element_index"][start: stop - 1] if info.labelled
-                  else np.full(stop - start - 1, -1))
         item = {"images": frames, "actions": to_five_actions(actions, states), "states": to_five_states(states),
                 "labels": np.asarray(labels, dtype=np.int64)}
         if self.object_masks:
-            item["segmentation"], item["centres"] = self._segmentation(f, info, start, stop)
+            item["segmentation"], item["centres"] = self._segmentation(info, start, stop)
         return item
 
-    def _segmentation(self, f: h5py.File, info: EpisodeInfo, start: int, stop: int):
+    def _segmentation(self, info: EpisodeInfo, start: int, stop: int):
         h, w = self.image_size
         if not info.segmented:
             return np.zeros((stop - start, h, w), np.uint8), np.zeros((stop - start, 0, 3))
+        f = self._file(info.path)
         masks = read_segmentation(f, info.path, start, stop)
         if masks.shape[1:] != self.image_size:
             masks = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST) for m in masks])

@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from collect.cli import collect_main, inspect_main
+from collect.cli import collect_main, export_main, inspect_main
 from planner.cli import make_goal_main, run_visual_mpc_main
 from vpgo.cli import evaluate_main, train_main
 
@@ -37,6 +37,12 @@ CASES = [
     ("inspect DATA file", inspect_main, lambda p: [p["file"]], ["DATA", "is a file; expected a folder of episode"]),
     ("inspect DATA missing", inspect_main, lambda p: [p["missing"]], ["DATA", "no such folder"]),
     ("inspect --out file", inspect_main, lambda p: [p["folder"], "--out", p["file"]], ["--out", "not a folder"]),
+    ("export --data file", export_main, lambda p: ["--format", "lerobot", "--data", p["file"], "--out", p["missing"]],
+     ["export-episodes: --data", "is a file; expected a folder of episode files"]),
+    ("export --out file", export_main, lambda p: ["--format", "lerobot", "--data", p["folder"], "--out", p["file"]],
+     ["--out", "exists and is not a folder"]),
+    ("export --out in use", export_main, lambda p: ["--format", "lerobot", "--data", p["folder"], "--out",
+                                                    p["file"].parent], ["--out", "exists and is not empty"]),
     ("train --data missing", train_main, lambda p: ["--data", p["missing"], "--out", p["folder"] / "run"],
      ["train-vpgo: --data", "no such file or folder"]),
     ("train --out file", train_main, lambda p: ["--data", p["folder"], "--out", p["file"]],

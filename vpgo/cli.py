@@ -24,7 +24,37 @@ def _config_fields(config_class, args: argparse.Namespace) -> dict:
 
 def check_data(flag: str, paths: list[str]) -> None:
     for path in paths:
-        input_path(flag, path, "episode files (.hdf5)")
+        input_path(flag, path, "episode files (.hdf5) or a LeRobotDataset folder")
+
+
+def _column_list(text: str) -> tuple[int, ...]:
+    try:
+        columns = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated column numbers such as 0,1,2,5,6, got {text!r}") from None
+    if min(columns) < 0:
+        raise argparse.ArgumentTypeError(f"column numbers start at 0, got {text!r}")
+    return columns
+
+
+def add_lerobot_flags(parser: argparse.ArgumentParser) -> None:
+    from collect.lerobot import LeRobotKeys
+
+    default = LeRobotKeys()
+    group = parser.add_argument_group("LeRobotDataset folders in --data (see docs/dataset.md)")
+    group.add_argument("--camera", default=default.camera, help="video feature (default: the first)")
+    group.add_argument("--action-key", default=default.action, help="action feature")
+    group.add_argument("--state-key", default=default.state, help="state feature")
+    group.add_argument("--action-columns", type=_column_list, default=default.action_columns,
+                       help="action columns that become ours (dx, dy, dz, dyaw, gripper), e.g. 0,1,2,5,6")
+    group.add_argument("--action-scale", type=float, default=default.action_scale,
+                       help="multiplies those columns (to metres and radians per step)")
+
+
+def lerobot_keys(args: argparse.Namespace):
+    from collect.lerobot import LeRobotKeys
+
+    return LeRobotKeys(args.camera, args.action_key, args.state_key, args.action_columns, args.action_scale)
 
 
 def train_main(argv: list[str] | None = None) -> None:
@@ -33,7 +63,8 @@ def train_main(argv: list[str] | None = None) -> None:
 
     default = _defaults(TrainConfig)
     parser = argparse.ArgumentParser(prog="train-vpgo", description="Train VP-GO (also under torchrun).")
-    parser.add_argument("--data", nargs="+", required=True, help="episode directories or files (ours, RoboNet)")
+    parser.add_argument("--data", nargs="+", required=True,
+                        help="episode directories or files (ours, RoboNet), LeRobotDataset folders")
     parser.add_argument("--out", required=True, help="run directory: checkpoints, metrics.jsonl, config.json")
     parser.add_argument("--config", choices=sorted(CONFIGS), default=default["config"])
     parser.add_argument("--encoder", choices=sorted(ENCODERS), default=None, help="override the config's encoder")
@@ -74,6 +105,7 @@ def train_main(argv: list[str] | None = None) -> None:
                       help="nats per frame below which the KL is not pushed down")
     long.add_argument("--val-samples", type=int, default=default["val_samples"],
                       help="prior samples per validation window (logs best minus average)")
+    add_lerobot_flags(parser)
     args = parser.parse_args(argv)
     if not 0 <= args.own_frames <= 1:
         parser.error(f"--own-frames must be a probability in [0, 1], got {args.own_frames}")
@@ -87,7 +119,7 @@ def train_main(argv: list[str] | None = None) -> None:
     from vpgo.checkpoint import CheckpointError
     from vpgo.train import TrainingDiverged, train
 
-    cfg = TrainConfig(**_config_fields(TrainConfig, args), data=tuple(args.data))
+    cfg = TrainConfig(**_config_fields(TrainConfig, args), data=tuple(args.data), lerobot=lerobot_keys(args))
     try:
         check_data("--data", args.data)
         output_folder("--out", args.out)
@@ -107,7 +139,8 @@ def evaluate_main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="evaluate-vpgo",
                                      description="PSNR, SSIM, LPIPS and FVD, best-of-N and average, per stage.")
     parser.add_argument("--checkpoint", default=None, help="model to evaluate (default: the shipped small model)")
-    parser.add_argument("--data", nargs="+", required=True, help="episode directories or files (ours, RoboNet)")
+    parser.add_argument("--data", nargs="+", required=True,
+                        help="episode directories or files (ours, RoboNet), LeRobotDataset folders")
     parser.add_argument("--out", required=True, help="report directory: report.md, metrics.json, PNGs, GIF")
     parser.add_argument("--split", choices=("train", "val", "test", "all"), default=default["split"])
     parser.add_argument("--samples", type=int, default=default["samples"], help="prior samples per sequence (N)")
@@ -126,6 +159,7 @@ def evaluate_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--fvd-batch", type=int, default=default["fvd_batch"], help="sequences per FVD")
     parser.add_argument("--fvd-samples", type=int, default=None, help="generated clips per sequence for FVD "
                         "(default: all samples)")
+    add_lerobot_flags(parser)
     args = parser.parse_args(argv)
     if min(args.samples, args.sequences, args.batch_size, args.context, args.horizon) < 1:
         parser.error("--samples, --sequences, --batch-size, --context and --horizon must be at least 1")
@@ -145,7 +179,7 @@ def evaluate_main(argv: list[str] | None = None) -> None:
                 input_file(flag, path, what)
         metrics = tuple(m.strip() for m in args.metrics.split(",") if m.strip())
         cfg = EvalConfig(**_config_fields(EvalConfig, args), checkpoint=str(resolve_checkpoint(args.checkpoint)),
-                         data=tuple(args.data), metrics=metrics)
+                         data=tuple(args.data), metrics=metrics, lerobot=lerobot_keys(args))
         report = evaluate(cfg)
     except (CheckpointError, EpisodeFileError, FileNotFoundError, ValueError) as error:
         sys.exit(f"evaluate-vpgo: {error}")

@@ -30,6 +30,7 @@ import torch
 from tqdm import tqdm
 
 from collect.dataset import EpisodeDataset
+from collect.lerobot import LeRobotKeys
 from collect.episode import ELEMENT_VOCABULARY
 from collect.files import recorded_path
 from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
@@ -67,6 +68,7 @@ class EvalConfig:
     fvd_samples: int | None = None  # generated clips per sequence for FVD; None: all samples
     grid_sequences: int = 4
     progress: bool = True
+    lerobot: LeRobotKeys = LeRobotKeys()  # which features of LeRobotDataset folders in data
 
 
 def select_sequences(n_windows: int, wanted: int, seed: int) -> np.ndarray:
@@ -186,7 +188,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     model: VPGO = model_from_checkpoint(cfg.checkpoint).to(device).eval()
     image_size = model.cfg.image_size
     dataset = EpisodeDataset(list(cfg.data), cfg.split, cfg.context, cfg.horizon, image_size,
-                             object_masks="object_psnr" in cfg.metrics)
+                             object_masks="object_psnr" in cfg.metrics, lerobot=cfg.lerobot)
     if not len(dataset):
         raise ValueError(f"--data {' '.join(cfg.data)} --split {cfg.split}: no windows of "
                          f"{cfg.context + cfg.horizon} frames")

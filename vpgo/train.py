@@ -36,6 +36,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from collect.dataset import EpisodeDataset
+from collect.lerobot import LeRobotKeys
 from collect.files import atomic_write
 from vpgo.checkpoint import check_same_config, load_checkpoint, save_checkpoint
 from vpgo.device import resolve_device
@@ -80,6 +81,7 @@ class TrainConfig:
     val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
     progress: bool = True
+    lerobot: LeRobotKeys = LeRobotKeys()  # which features of LeRobotDataset folders in data
 
     def model_config(self) -> VPGOConfig:
         from collect.episode import ELEMENT_VOCABULARY
@@ -228,9 +230,9 @@ def setup(cfg: TrainConfig) -> TrainingState:
     model_cfg = cfg.model_config()
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
-                               cache=cfg.cache, starts=cfg.windows)
+                               cache=cfg.cache, starts=cfg.windows, lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
-                             object_masks=True, starts=cfg.windows)
+                             object_masks=True, starts=cfg.windows, lerobot=cfg.lerobot)
     if len(train_set) < cfg.batch_size * world:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
@@ -311,6 +313,9 @@ def train(cfg: TrainConfig) -> dict:
         print(state.model.summary())
         print(f"{len(state.train_set)} training windows from {len(state.train_set.episodes)} episodes, "
               f"{len(state.val_set)} validation windows; {state.world} process(es) on {state.device}")
+        if state.train_set.too_short:
+            print(f"skipped {state.train_set.too_short} training episodes shorter than the "
+                  f"{cfg.context + cfg.horizon}-frame window")
     stop: dict[str, str | None] = {"signal": None}
     previous = {s: signal.signal(s, lambda signum, _: stop.update(signal=signal.Signals(signum).name))
                 for s in (signal.SIGINT, signal.SIGTERM)}
