@@ -144,3 +144,13 @@ def test_export_episodes_command_refuses_a_folder_in_use(episode_dir, tmp_path, 
     assert not list(tmp_path.glob(".*partial"))  # written under a hidden name, then renamed
     with pytest.raises(SystemExit, match=r"--out .*out: exists and is not empty"):
         export_main(["--format", "lerobot", "--data", str(episode_dir), "--out", str(tmp_path / "out"), "--quiet"])
+
+
+def test_evaluate_reads_an_exported_folder(exported, tiny_checkpoint, tmp_path):
+    from test_evaluate import run_config as eval_config
+
+    from vpgo.evaluate import evaluate
+
+    report = evaluate(eval_config(tiny_checkpoint, exported, tmp_path / "eval", metrics=("psnr",)))
+    assert report["results"]["model"]["psnr"]["average"]["mean"] > 0
+    assert (tmp_path / "eval" / "report.md").is_file()
