@@ -9,7 +9,8 @@ planners named by --planners in the same process and run, plus three baselines:
 ``oracle-perturbed`` (that action with its grasp point and target each moved 1 cm in
 a seeded random direction: the task's tolerance). Planner names: ``semantic``
 (goal-image proposals + model), ``semantic-uniform`` (uniform proposals + model),
-``proposals`` (the goal image's central proposal, no model), ``cem``, ``icem``. It prints and
+``proposals`` (the goal image's central proposal, no model), ``cem``, ``icem`` (on the first
+``--sequence-tasks`` tasks; ``random`` on the first ``--random-tasks``). It prints and
 writes success rate, the moved object's final error, planning time per replanning and
 model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comparison
 at equal final cost: both optimisers on the same first planning problem of each task
@@ -121,6 +122,8 @@ def main() -> None:
                              "random, oracle and oracle-perturbed always run")
     parser.add_argument("--sequence-tasks", type=int, default=None,
                         help="run cem/icem on only the first N tasks (they cost far more per task)")
+    parser.add_argument("--random-tasks", type=int, default=None,
+                        help="random baseline on the first N tasks only (default: all; each runs the whole step budget)")
     parser.add_argument("--sequence-samples", type=int, default=None, help="cem/icem samples (default 200)")
     parser.add_argument("--max-steps", type=int, default=MPCConfig.max_steps)
     parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost, help="the planners' goal cost")
@@ -140,8 +143,8 @@ def main() -> None:
     seeds = list(range(1000, 1000 + args.tasks))
     tasks = goals(env, out, seeds)
     planners = [p for p in args.planners.split(",") if p] + ["random", "oracle", "oracle-perturbed"]
-    jobs = [(p, s) for p in planners for s in seeds
-            if p not in ("cem", "icem") or args.sequence_tasks is None or s < 1000 + args.sequence_tasks]
+    limits = {"cem": args.sequence_tasks, "icem": args.sequence_tasks, "random": args.random_tasks}
+    jobs = [(p, s) for p in planners for s in seeds if limits.get(p) is None or s < seeds[0] + limits[p]]
     rows = []
     results_path = out / "results.jsonl"
     done = {}

@@ -1,23 +1,30 @@
 #!/bin/bash
 # Reproduce the shipped default model (vpgo/weights/vpgo_small_grasp.pt) from scratch,
-# and the example goal and sequences shipped beside it. About 65 min on 2 cores: two
-# collections of 6 and 13 min, 2000 steps at horizon 10 (30 min), then 800 steps at
-# horizon 20 on grasp + random-exploration data (15 min). See docs/model-card.md.
+# and the example sequences shipped beside it. See docs/model-card.md. On 2 cores: the
+# collection about 75 min alone, stage 1 about 10 min, stage 2 about 60 min (4.5 s per step
+# at 43 frames with scheduled sampling).
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 OUT=${OUT:-outputs/default_model}
-"$BIN/collect-episodes" --n 500 --out "$OUT/grasp500" --workers 2 --seed 0
-"$BIN/collect-episodes" --n 500 --out "$OUT/random500" --policy random --workers 1 --seed 0
-"$BIN/train-vpgo" --data "$OUT/grasp500" --config small --steps 2000 --batch-size 16 --lr 1e-3 \
-    --checkpoint-every 250 --val-every 500 --val-windows 256 --cache --out "$OUT/train"
-# Planning predicts a whole grasp-and-move (about 30 frames): continue at a longer horizon,
-# with random exploration mixed in so that every action's effect has to be predicted.
-"$BIN/train-vpgo" --data "$OUT/grasp500" "$OUT/random500" --config small --steps 800 --batch-size 8 \
-    --horizon 20 --lr 5e-4 --init "$OUT/train/final.pt" --checkpoint-every 200 --val-every 400 \
-    --val-windows 128 --cache --out "$OUT/train_long"
-"$BIN/python" -m vpgo.export "$OUT/train_long/final.pt" vpgo/weights/vpgo_small_grasp.pt
-"$BIN/make-goal" --seed 1000 --out examples/goal.png
+# The first 1595 episodes of the 5000-episode collection (episode i's seed depends only
+# on --seed and i, so this is a prefix of collect-episodes --n 5000 --seed 0).
+"$BIN/collect-episodes" --n 1595 --out "$OUT/grasp" --seed 0
+# Stage 1: whole-action windows (2 context frames, 43 predicted; the horizon grows from
+# 10 frames over 800 steps), teacher forcing, change-weighted L1, 1 free nat per frame.
+# It was stopped by SIGINT at step 426; the learning rate is constant after warm-up and
+# the curriculum depends on the step only, so --steps 426 gives the same state.
+"$BIN/train-vpgo" --data "$OUT/grasp" --config small --windows action --horizon 43 --curriculum 800 \
+    --skips last_context --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 426 \
+    --checkpoint-every 50 --val-every 200 --cache --out "$OUT/stage1"
+# Stage 2: scheduled sampling (the model's own frame fed back with probability 0.7 after
+# the context, ramped over 200 steps), so the arm's motion has to come from the actions.
+# Stopped by SIGINT at step 802 (same argument as above).
+"$BIN/train-vpgo" --data "$OUT/grasp" --config small --init "$OUT/stage1/final.pt" --windows action \
+    --horizon 43 --curriculum 300 --own-frames 0.7 --own-frames-ramp 200 --skips last_context \
+    --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 802 --checkpoint-every 50 \
+    --val-every 200 --cache --out "$OUT/stage2"
+"$BIN/python" -m vpgo.export "$OUT/stage2/final.pt" vpgo/weights/vpgo_small_grasp.pt
 mkdir -p examples/sequences
 for name in episode_000043 episode_000048 episode_000068 episode_000071; do  # test split: never trained on
-    cp "$OUT/grasp500/$name.hdf5" examples/sequences/
+    cp "$OUT/grasp/$name.hdf5" examples/sequences/
 done
