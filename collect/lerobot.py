@@ -114,7 +114,9 @@ class LeRobotFolder:
                                               f"(expected one of {', '.join(SUPPORTED_VERSIONS)})")
         self.version = version
         videos = [name for name, f in features.items() if f.get("dtype") == "video"]
-        self.camera = keys.camera or (videos[0] if videos else None)
+        if not videos:
+            raise EpisodeFileError(info_path, "no video feature (frames are read from mp4 videos only)")
+        self.camera = keys.camera or videos[0]
         for flag, key, wanted in (("--camera", self.camera, videos), ("--action-key", keys.action, None),
                                   ("--state-key", keys.state, None)):
             if key not in features or (wanted is not None and key not in wanted):

@@ -114,10 +114,17 @@ def rewrite_info(**fields):
     return change
 
 
+def drop_videos(root: Path) -> None:
+    info = json.loads((root / "meta/info.json").read_text())
+    info["features"] = {k: v for k, v in info["features"].items() if v["dtype"] != "video"}
+    (root / "meta/info.json").write_text(json.dumps(info))
+
+
 @pytest.mark.parametrize("change, keys, message", [
     (lambda root: (root / "meta/info.json").unlink(), LeRobotKeys(), r"meta/info.json: missing"),
     (lambda root: shutil.rmtree(root / "videos"), LeRobotKeys(), r"file-000.mp4: missing \(episode 0"),
     (rewrite_info(codebase_version="v2.0"), LeRobotKeys(), r"codebase_version 'v2.0' is not supported"),
+    (drop_videos, LeRobotKeys(), r"no video feature \(frames are read from mp4 videos only\)"),
     (lambda root: None, LeRobotKeys(camera="observation.images.top"),
      r"no video feature 'observation.images.top' \(--camera\)"),
     (lambda root: None, LeRobotKeys(state="observation.joints"), r"no feature 'observation.joints' \(--state-key\)"),
