@@ -128,10 +128,14 @@ class LeRobotFolder:
                                               f"{keys.action!r} has {action_dim} columns")
         self.labelled = ELEMENT_COLUMN in features
         self.episodes = self._episodes_v3() if version == "v3.0" else self._episodes_v21()
+        first_user = {}
         for episode in self.episodes:
             for path in (episode.data_file, episode.video_file):
-                if not path.is_file():
-                    raise EpisodeFileError(path, f"missing (episode {episode.index} of {self.root})")
+                first_user.setdefault(path, episode.index)
+        for path, index in first_user.items():
+            if not path.is_file():
+                raise EpisodeFileError(path, f"missing (episode {index} of {self.root})")
+        self._tables: dict[Path, pa.Table] = {}
 
     def _path(self, template_key: str, **fields) -> Path:
         return self.root / self.info[template_key].format(**fields)
@@ -173,34 +177,39 @@ class LeRobotFolder:
                     0.0))
         return sorted(episodes, key=lambda e: e.index)
 
+    def _table(self, path: Path) -> pa.Table:
+        """The columns we read of one table file, sorted by episode and frame; read once."""
+        if path not in self._tables:
+            columns = [self.keys.action, self.keys.state, "episode_index", "frame_index"]
+            columns += [ELEMENT_COLUMN, SEMANTIC_COLUMN] if self.labelled else []
+            try:
+                table = pq.read_table(path, columns=columns)
+            except (pa.ArrowException, OSError) as error:
+                raise EpisodeFileError(path, f"not a readable LeRobotDataset table ({error})") from None
+            self._tables[path] = table.sort_by([("episode_index", "ascending"), ("frame_index", "ascending")])
+        return self._tables[path]
+
+    def _rows(self, episode: LeRobotEpisode) -> pa.Table:
+        table = self._table(episode.data_file)
+        rows = table.filter(table.column("episode_index").to_numpy() == episode.index)
+        if rows.num_rows != episode.length:
+            raise EpisodeFileError(episode.data_file, f"episode {episode.index} has {rows.num_rows} rows, "
+                                                      f"its index says {episode.length}")
+        return rows
+
     def semantic_indices(self) -> dict[int, np.ndarray]:
         """Per episode index, which semantic action each step belongs to (-1: none); empty when
-        the folder has no such column. One read of each table file."""
+        the folder has no such column."""
         if not self.labelled:
             return {}
-        out: dict[int, np.ndarray] = {}
-        for path in sorted({e.data_file for e in self.episodes}):
-            table = pq.read_table(path, columns=["episode_index", "frame_index", SEMANTIC_COLUMN])
-            table = table.sort_by([("episode_index", "ascending"), ("frame_index", "ascending")])
-            episodes, semantic = (table.column(c).to_numpy() for c in ("episode_index", SEMANTIC_COLUMN))
-            for index in np.unique(episodes):
-                out[int(index)] = semantic[episodes == index][:-1].astype(np.int64)
-        return out
+        return {e.index: self._rows(e).column(SEMANTIC_COLUMN).to_numpy()[:-1].astype(np.int64)
+                for e in self.episodes}
 
     def read(self, episode: LeRobotEpisode) -> dict[str, np.ndarray]:
         """``images`` (T, H, W, 3) uint8 at the video's size, ``actions`` (T - 1, d) after the
         column pick and scale, ``states`` (T, d), ``labels`` (T - 1,) int64 element indices."""
         keys = self.keys
-        wanted = [keys.action, keys.state] + ([ELEMENT_COLUMN] if self.labelled else [])
-        try:
-            table = pq.read_table(episode.data_file, columns=wanted + ["episode_index", "frame_index"],
-                                  filters=[("episode_index", "=", episode.index)])
-        except (pa.ArrowException, OSError) as error:
-            raise EpisodeFileError(episode.data_file, f"not a readable LeRobotDataset table ({error})") from None
-        table = table.sort_by("frame_index")
-        if table.num_rows != episode.length:
-            raise EpisodeFileError(episode.data_file, f"episode {episode.index} has {table.num_rows} rows, "
-                                                      f"its index says {episode.length}")
+        table = self._rows(episode)
         actions = _columns(table, keys.action)[:-1]
         if keys.action_columns is not None:
             actions = actions[:, list(keys.action_columns)]

@@ -266,7 +266,8 @@ def evaluate(cfg: EvalConfig) -> dict:
             "generated_per_sequence": fvd_k, "real_videos": len(items), "generated_videos": len(items) * fvd_k},
         "best_of_n": "per metric, the sample with the best time-averaged score of each sequence",
         "phases": {k: list(v) for k, v in PHASES.items()} if labelled else "unlabelled data: overall only",
-        "unavailable": metrics.unavailable, "seconds": seconds, "config": asdict(cfg)}
+        "unavailable": metrics.unavailable, "seconds": seconds,
+        "config": {**asdict(cfg), "checkpoint": recorded_path(cfg.checkpoint), "out": recorded_path(cfg.out)}}
     report = {"protocol": protocol, "results": results}
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
