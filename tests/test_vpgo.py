@@ -13,7 +13,7 @@ import torch
 
 from vpgo.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
 from vpgo.model import CONFIGS, ENCODERS, VPGO, VPGOConfig, count_parameters
-from vpgo.train import TrainConfig, TrainingDiverged, train
+from vpgo.train import TrainConfig, TrainingDiverged, lr_factor, train
 
 
 def batch(b=2, t=4, cfg: VPGOConfig = CONFIGS["tiny"]):
@@ -98,6 +98,16 @@ def test_tiny_overfits_a_handful_of_sequences(episode_dir, tmp_path):
     train(run_config(tmp_path / "few", tmp_path / "run", steps=150))
     history = losses(tmp_path / "run")
     assert sum(history[-10:]) / 10 < 0.5 * sum(history[:5]) / 5, (history[:5], history[-10:])
+
+
+def test_cosine_schedule_warms_up_then_decays_to_min_lr():
+    constant = TrainConfig(data=(), out="", steps=100, lr=1e-3, warmup=10)
+    cosine = replace(constant, min_lr=1e-4)
+    assert lr_factor(cosine, 0) == lr_factor(constant, 0) == pytest.approx(0.1)
+    assert lr_factor(cosine, 10) == pytest.approx(1.0)
+    assert lr_factor(cosine, 55) == pytest.approx(0.55)  # halfway between 1 and 0.1
+    assert lr_factor(cosine, 100) == lr_factor(cosine, 500) == pytest.approx(0.1)
+    assert lr_factor(constant, 100) == 1.0
 
 
 def test_resume_continues_exactly(episode_dir, tmp_path):

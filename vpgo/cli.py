@@ -71,6 +71,8 @@ def train_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=default["steps"])
     parser.add_argument("--batch-size", type=int, default=default["batch_size"], help="per process")
     parser.add_argument("--lr", type=float, default=default["lr"])
+    parser.add_argument("--min-lr", type=float, default=default["min_lr"],
+                        help="cosine-decay the learning rate to this by --steps (default: constant after warmup)")
     parser.add_argument("--beta", type=float, default=default["beta"],
                         help="KL weight (per-pixel normalised, see docs)")
     parser.add_argument("--context", type=int, default=default["context"])

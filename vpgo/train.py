@@ -22,6 +22,7 @@ the latent is not pushed to carry nothing); the model's ``skips``.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import time
@@ -53,6 +54,7 @@ class TrainConfig:
     batch_size: int = 16  # per process
     lr: float = 1e-3
     warmup: int = 200
+    min_lr: float | None = None  # cosine decay from lr to this over the steps after warmup; None: constant lr
     beta: float = 1.0
     context: int = 2
     horizon: int = 10
@@ -112,6 +114,18 @@ def open_metrics_log(path: Path, step: int) -> TextIO:
     with atomic_write(path) as tmp:
         tmp.write_text("".join(line + "\n" for line in kept))
     return open(path, "a")
+
+
+def lr_factor(cfg: TrainConfig, step: int) -> float:
+    """The learning rate at ``step`` as a fraction of ``cfg.lr``: linear warmup, then constant or,
+    with ``cfg.min_lr``, cosine decay to it at ``cfg.steps`` (nanoGPT's schedule)."""
+    if step < cfg.warmup:
+        return (step + 1) / cfg.warmup
+    if cfg.min_lr is None:
+        return 1.0
+    progress = min(1.0, (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup))
+    floor = cfg.min_lr / cfg.lr
+    return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress))
 
 
 CHANGED = 0.05  # a pixel has changed when a channel differs from the last context frame by this much
@@ -239,7 +253,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
     model = VPGO(model_cfg).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / max(cfg.warmup, 1)))
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(cfg, s))
     scaler = torch.amp.GradScaler(device.type, enabled=cfg.precision == "fp16")
     net = DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None) \
         if world > 1 else model
