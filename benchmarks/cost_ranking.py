@@ -1,0 +1,127 @@
+"""Ranking probe: do the model's predicted costs order candidate actions the way the real outcomes do?
+
+    python -m benchmarks.cost_ranking --out outputs/cost_ranking [--tasks 6] [--candidates 32]
+
+For each make-goal task (seeds 1000..) it draws the semantic planner's first-iteration
+candidates (goal-image proposals, the central one first), predicts every candidate with
+the model and scores the prediction with each goal cost, then executes every candidate
+in the simulator from the same start and judges it against the goal. Per cost it reports
+the Spearman correlation between predicted cost and the real moved-object error, and how
+often the candidate it ranks first succeeds. Two references bound the model's part: the
+same costs on the *real* final frames (a perfect model's ranking) and the best candidate
+(any success among them). A resumed probe reads its finished tasks from OUT/candidates.jsonl.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.stats import spearmanr
+from tqdm import tqdm
+
+from benchmarks.machine import invocation, machine as describe_machine
+from benchmarks.visual_mpc import goals
+from collect.grasp_sampler import heap_points
+from collect.hierarchy import elementary_movements
+from collect.files import recorded_path
+from planner.cost import COSTS, goal_cost
+from planner.goals import judge, read_goal_image, run_semantic_action, start_episode
+from planner.mpc import MPCConfig, VisualMPC
+from planner.run import load_planning_model
+from planner.semantic import SemanticPlanner, movement_batch
+from sim.env import PandaHeapEnv
+
+
+def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates: int, samples: int) -> list[dict]:
+    """One row per candidate: its parameters, predicted costs per kind, real costs and verdict."""
+    image = read_goal_image(goal_path, env.config.image_size)
+    cfg = MPCConfig(samples=samples)
+    mpc = VisualMPC(env, model, image, cfg)
+    planner = SemanticPlanner(mpc.imagination, mpc.cost, cfg.semantic, goal_image=image)
+    rng = np.random.default_rng(goal["seed"])
+    frames, actions = start_episode(env, goal["seed"])
+    points = heap_points(env, planner.sampler)
+    proposals = planner.read_goal(env, points, frames[-1])
+    thetas = np.column_stack([planner.draw_grasps(points, proposals, candidates, rng),
+                              planner.draw_targets(env, proposals, candidates, rng), np.zeros(candidates)])
+    thetas[0] = planner.central_theta(env, points, proposals)
+    semantic = [planner.candidate(env, points, theta) for theta in thetas]
+    movements = [elementary_movements(env, a) for a in semantic]
+    predicted = mpc.imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch(movements))
+    encoder = model.encoder
+    predicted_costs = {kind: goal_cost(predicted, mpc.goal, kind, cfg.final_weight, encoder).numpy() for kind in COSTS}
+    rows = []
+    for i, action in enumerate(semantic):
+        start_episode(env, goal["seed"])
+        real = run_semantic_action(env, action)
+        verdict = judge(env, goal)
+        video = torch.from_numpy(np.stack(real)).permute(0, 3, 1, 2).float()[None, None] / 255
+        rows.append({"seed": goal["seed"], "candidate": i, "theta": thetas[i].tolist(),
+                     "success": verdict["success"], "moved_object_error": verdict["moved_object_error"],
+                     "max_other_error": verdict["max_other_error"],
+                     "predicted": {k: float(v[i]) for k, v in predicted_costs.items()},
+                     "real": {k: float(goal_cost(video, mpc.goal, k, cfg.final_weight, encoder)) for k in COSTS}})
+    return rows
+
+
+def summarise(rows: list[dict]) -> str:
+    seeds = sorted({r["seed"] for r in rows})
+    by_seed = {s: [r for r in rows if r["seed"] == s] for s in seeds}
+    lines = [f"{len(seeds)} tasks, {len(rows) // max(1, len(seeds))} candidates each. "
+             f"Any candidate succeeds on {sum(any(r['success'] for r in c) for c in by_seed.values())} tasks; "
+             f"the central proposal (the no-model baseline's choice) on "
+             f"{sum(c[0]['success'] for c in by_seed.values())}.", "",
+             "| cost | scored on | Spearman with real moved-object error (mean over tasks) | first-ranked succeeds | "
+             "first-ranked error, median (cm) |", "|---|---|---|---|---|"]
+    for source in ("predicted", "real"):
+        for kind in COSTS:
+            rho, wins, errors = [], 0, []
+            for candidates in by_seed.values():
+                costs = np.array([c[source][kind] for c in candidates])
+                error = np.array([max(c["moved_object_error"], c["max_other_error"]) for c in candidates])
+                rho.append(spearmanr(costs, error).statistic)
+                first = candidates[int(np.argmin(costs))]
+                wins += first["success"]
+                errors.append(first["moved_object_error"] * 100)
+            lines.append(f"| {kind} | {source} frames | {np.nanmean(rho):+.2f} | {wins}/{len(seeds)} | "
+                         f"{np.median(errors):.1f} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped model)")
+    parser.add_argument("--out", default="outputs/cost_ranking")
+    parser.add_argument("--tasks", type=int, default=6, help="goal tasks, seeds 1000 ..")
+    parser.add_argument("--candidates", type=int, default=32)
+    parser.add_argument("--samples", type=int, default=1, help="model samples per candidate")
+    args = parser.parse_args()
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = PandaHeapEnv()
+    model, checkpoint = load_planning_model(args.checkpoint, "cpu", env.config.image_size)
+    seeds = list(range(1000, 1000 + args.tasks))
+    tasks = goals(env, out, seeds)
+    path = out / "candidates.jsonl"
+    rows = [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
+    done = {r["seed"] for r in rows}
+    with open(path, "a") as log:
+        for seed in tqdm([s for s in seeds if s not in done], desc="ranking probe", unit="task"):
+            for row in probe_task(env, model, *tasks[seed], args.candidates, args.samples):
+                rows.append(row)
+                log.write(json.dumps(row) + "\n")
+            log.flush()
+    env.close()
+    text = (f"Ranking probe, model `{recorded_path(checkpoint)}`, {describe_machine()}. "
+            f"Command: `{invocation()}`\n\n{summarise([r for r in rows if r['seed'] in seeds])}")
+    print(text)
+    (out / "summary.md").write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
