@@ -295,3 +295,20 @@ def test_goal_costs_score_what_they_say():
     assert summed.tolist() == pytest.approx([2 * 60 * 0.25, 60 * 0.01])
     with pytest.raises(ValueError, match="cost must be one of"):
         goal_cost(frames, goal, "l3")
+
+
+def test_the_ranking_probe_scores_each_cost_by_the_candidate_it_ranks_first():
+    from benchmarks.cost_ranking import summarise
+    from planner.cost import COSTS
+
+    rows = []
+    for seed in (1, 2):
+        for i, error in enumerate([0.01, 0.05, 0.20]):  # candidate 0 succeeds
+            rows.append({"seed": seed, "candidate": i, "success": error < 0.04, "moved_object_error": error,
+                         "max_other_error": 0.0,
+                         "predicted": {k: -error for k in COSTS},  # a model that ranks backwards
+                         "real": {k: error for k in COSTS}})
+    lines = summarise(rows).splitlines()
+    assert "Any candidate succeeds on 2 tasks; the central proposal (the no-model baseline's choice) on 2." in lines[0]
+    assert "| l2 | predicted frames | -1.00 | 0/2 | 20.0 |" in lines
+    assert "| l2 | real frames | +1.00 | 2/2 | 1.0 |" in lines
