@@ -33,13 +33,26 @@ def test_shapes_for_every_config(name):
 
 
 @pytest.mark.parametrize("encoder", sorted(ENCODERS))
-@pytest.mark.parametrize("inputs", [{}, {"use_state": True}, {"use_labels": True}])
+@pytest.mark.parametrize("inputs", [{}, {"use_state": True}, {"use_labels": True}, {"action_offsets": True}])
 def test_encoders_and_optional_inputs(encoder, inputs):
     model = VPGO(replace(CONFIGS["tiny"], encoder=encoder, **inputs))
     images, actions, states, labels = batch()
     assert model(images, actions, states, labels)["frames"].shape == (2, 3, 3, 48, 64)
     assert model.predict(images[:, :2], actions, samples=3, states=states[:, :2],
                          labels=labels).shape == (2, 3, 2, 3, 48, 64)
+
+
+def test_action_offsets_condition_each_step_on_the_translation_and_yaw_commanded_so_far():
+    model = VPGO(replace(CONFIGS["tiny"], action_offsets=True))
+    images, actions, _, _ = batch(t=4)
+    seen = []
+    model.offset_encoder.register_forward_hook(lambda module, inputs, output: seen.append(inputs[0]))
+    model(images, actions)
+    expected = actions[..., :4].cumsum(1) / torch.tensor([0.1, 0.1, 0.1, 1.5])
+    assert torch.allclose(torch.stack(seen, 1), expected)
+    seen.clear()
+    model.predict(images[:, :2], actions, samples=2)
+    assert torch.allclose(torch.stack(seen, 1), expected.repeat_interleave(2, dim=0))
 
 
 def test_parameter_counts():

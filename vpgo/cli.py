@@ -105,6 +105,8 @@ def train_main(argv: list[str] | None = None) -> None:
                       help="extra L1 weight of pixels that differ from the last context frame")
     long.add_argument("--free-bits", type=float, default=default["free_bits"],
                       help="nats per frame below which the KL is not pushed down")
+    long.add_argument("--action-offsets", action="store_true",
+                      help="also condition on the actions' running sum: where the arm was sent")
     long.add_argument("--val-samples", type=int, default=default["val_samples"],
                       help="prior samples per validation window (logs best minus average)")
     add_lerobot_flags(parser)

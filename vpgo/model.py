@@ -3,7 +3,8 @@
 Frames (3, 48, 64) in [0, 1] are encoded by VGG-style conv3x3 blocks to a 3x4 feature
 map. At each step t the predictor ConvLSTM sees the encoding of x_{t-1}, the action
 a_{t-1} (one dense layer reshaped to 3x4), the latent z_t and optionally the robot
-state and the semantic element label, and the decoder (mirroring the encoder, with
+state, the semantic element label and the actions' running sum (``action_offsets``),
+and the decoder (mirroring the encoder, with
 skip connections from the last context frame, or with ``skips="latest"`` from the
 frame fed in, predicted ones included) outputs x_t through a sigmoid.
 
@@ -29,6 +30,9 @@ ENCODERS = {
 }
 VGG_CHANNELS = (64, 128, 256, 512)
 SKIPS = ("last_context", "latest")
+# The running sum of (dx, dy, dz, dyaw) is divided by this before encoding (m, m, m, rad):
+# about the workspace's half-width and a quarter turn.
+OFFSET_SCALE = (0.1, 0.1, 0.1, 1.5)
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,10 @@ class VPGOConfig:
     use_state: bool = False  # ablation A3
     state_dim: int = 5
     use_labels: bool = False  # the paper's future work: action-element labels as input
+    # Also condition step t on the sum of the translations and yaw turns commanded since the
+    # first context frame: where the arm was sent, which a long rollout otherwise has to
+    # read back from its own, blurring, predictions.
+    action_offsets: bool = False
     n_labels: int = 8
     label_channels: int = 2
     image_size: tuple[int, int] = (48, 64)
@@ -179,6 +187,10 @@ class VPGO(nn.Module):
         if cfg.use_labels:
             self.label_embedding = nn.Embedding(cfg.n_labels, cfg.label_channels * cells)
             conditioning += cfg.label_channels
+        if cfg.action_offsets:
+            self.offset_encoder = nn.Linear(len(OFFSET_SCALE), cfg.action_channels * cells)
+            self.register_buffer("offset_scale", torch.tensor(OFFSET_SCALE), persistent=False)
+            conditioning += cfg.action_channels
         self.posterior = GaussianLSTM(g + cfg.action_channels, cfg.latent_rnn_channels, cfg.z_channels, size)
         self.prior = GaussianLSTM(g + cfg.action_channels, cfg.latent_rnn_channels, cfg.z_channels, size)
         self.predictor = nn.ModuleList([ConvLSTMCell(g + conditioning + cfg.z_channels, cfg.rnn_channels),
@@ -190,17 +202,23 @@ class VPGO(nn.Module):
         return (f"VP-GO {c.encoder} x{c.width:g}: {count_parameters(self) / 1e6:.2f}M parameters, "
                 f"rnn {c.rnn_channels}, prior/posterior {c.latent_rnn_channels}, z {c.z_channels}x"
                 f"{c.latent_size[0]}x{c.latent_size[1]}, state {'on' if c.use_state else 'off'}, "
-                f"labels {'on' if c.use_labels else 'off'}")
+                f"labels {'on' if c.use_labels else 'off'}, action offsets {'on' if c.action_offsets else 'off'}")
 
     def _map(self, layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
         return layer(x).view(x.shape[0], -1, *self.cfg.latent_size)
 
-    def _conditioning(self, action, state, label) -> list[torch.Tensor]:
+    def _offsets(self, actions: torch.Tensor) -> torch.Tensor | None:
+        """(B, T, 4) commanded (dx, dy, dz, dyaw) summed up to and including each step; None when unused."""
+        return actions[..., : len(OFFSET_SCALE)].cumsum(1) if self.cfg.action_offsets else None
+
+    def _conditioning(self, action, state, label, offset) -> list[torch.Tensor]:
         parts = [self._map(self.action_encoder, action / self.action_scale)]
         if self.cfg.use_state:
             parts.append(self._map(self.state_encoder, state))
         if self.cfg.use_labels:
             parts.append(self._map(self.label_embedding, label.clamp(min=0)))
+        if self.cfg.action_offsets:
+            parts.append(self._map(self.offset_encoder, offset / self.offset_scale))
         return parts
 
     def _predict_frame(self, h_prev, conditioning, z, states):
@@ -228,6 +246,7 @@ class VPGO(nn.Module):
         post_state = prior_state = None
         pred_states = [None, None]
         frames, kls = [], []
+        offsets = self._offsets(actions)
         for step in range(1, t):
             h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
             if step > context and own_frames > 0:
@@ -238,7 +257,8 @@ class VPGO(nn.Module):
             if step <= context or self.cfg.skips == "latest":
                 skips = fed_skips
             conditioning = self._conditioning(actions[:, step - 1], None if states is None else states[:, step - 1],
-                                              None if labels is None else labels[:, step - 1])
+                                              None if labels is None else labels[:, step - 1],
+                                              None if offsets is None else offsets[:, step - 1])
             mu_q, logvar_q, post_state = self.posterior(torch.cat([encoded[:, step], conditioning[0]], 1), post_state)
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
@@ -267,10 +287,12 @@ class VPGO(nn.Module):
         skips = [s.view(b * samples, c, *s.shape[1:])[:, -1] for s in skips]
         prior_state, pred_states = None, [None, None]
         h_prev, outputs = encoded[:, 0], []
+        offsets = self._offsets(actions)
         for step in range(1, c + horizon):
             state = None if states is None else states[:, min(step - 1, c - 1)]
             label = None if labels is None else labels[:, step - 1]
-            conditioning = self._conditioning(actions[:, step - 1], state, label)
+            offset = None if offsets is None else offsets[:, step - 1]
+            conditioning = self._conditioning(actions[:, step - 1], state, label, offset)
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_p + torch.randn_like(mu_p) * torch.exp(0.5 * logvar_p)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)

@@ -72,6 +72,7 @@ class TrainConfig:
     val_windows: int = 64
     use_state: bool = False
     use_labels: bool = False
+    action_offsets: bool = False  # condition on the actions' running sum too (see VPGOConfig)
     encoder: str | None = None  # override the named config's encoder (ablation A2)
     skips: str | None = None  # override the named config's decoder skips: last_context | latest
     windows: str = "any"  # any | action: one window per semantic action
@@ -89,7 +90,8 @@ class TrainConfig:
         from collect.episode import ELEMENT_VOCABULARY
 
         base = CONFIGS[self.config]
-        changes = {"use_state": self.use_state, "use_labels": self.use_labels, "n_labels": len(ELEMENT_VOCABULARY)}
+        changes = {"use_state": self.use_state, "use_labels": self.use_labels, "n_labels": len(ELEMENT_VOCABULARY),
+                   "action_offsets": self.action_offsets}
         if self.encoder:
             changes["encoder"] = self.encoder
         if self.skips:
