@@ -4,7 +4,7 @@ import os
 import shutil
 import subprocess
 import sys
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import h5py
@@ -201,6 +201,18 @@ def test_corrupt_and_foreign_checkpoints_are_refused(tmp_path):
         load_checkpoint(foreign)
     with pytest.raises(CheckpointError, match="no such checkpoint"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_checkpoints_from_before_a_config_field_existed_load_with_its_default(tmp_path):
+    from vpgo.checkpoint import check_same_config, save_checkpoint
+
+    config = asdict(CONFIGS["tiny"])
+    del config["action_offsets"]  # a checkpoint saved before the field was added
+    path = save_checkpoint(tmp_path / "old.pt", {"model": VPGO(CONFIGS["tiny"]).state_dict(), "model_config": config})
+    check_same_config(path, config, asdict(CONFIGS["tiny"]))
+    assert model_from_checkpoint(path).cfg.action_offsets is False
+    with pytest.raises(CheckpointError, match="action_offsets: checkpoint False vs run True"):
+        check_same_config(path, config, asdict(replace(CONFIGS["tiny"], action_offsets=True)))
 
 
 def test_two_process_gloo_ddp(episode_dir, tmp_path):

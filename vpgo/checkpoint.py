@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 
 import torch
@@ -60,7 +61,9 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
 
 
 def check_same_config(path: str | Path, saved: dict, expected: dict) -> None:
-    """Refuse weights made for another architecture, naming the fields that differ."""
+    """Refuse weights made for another architecture, naming the fields that differ. A field
+    the checkpoint lacks (added to VPGOConfig since) counts as its default: the old behaviour."""
+    saved = {**{f.name: f.default for f in fields(VPGOConfig)}, **saved}
     saved = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
     expected = {k: tuple(v) if isinstance(v, list) else v for k, v in expected.items()}
     differ = [f"{k}: checkpoint {saved.get(k)!r} vs run {expected.get(k)!r}"
