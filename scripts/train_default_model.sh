@@ -2,12 +2,13 @@
 # Reproduce the shipped default model (vpgo/weights/vpgo_small_grasp.pt) from scratch,
 # and the example sequences shipped beside it. See docs/model-card.md. On 2 cores: the
 # collection about 75 min alone, stage 1 about 10 min, stage 2 about 60 min (4.5 s per step
-# at 43 frames with scheduled sampling).
+# at 43 frames with scheduled sampling), stage 3 about 45 min.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 OUT=${OUT:-outputs/default_model}
 # The first 1595 episodes of the 5000-episode collection (episode i's seed depends only
-# on --seed and i, so this is a prefix of collect-episodes --n 5000 --seed 0).
+# on --seed and i, so this is a prefix of collect-episodes --n 5000 --seed 0); stage 3
+# adds the next 51.
 "$BIN/collect-episodes" --n 1595 --out "$OUT/grasp" --seed 0
 # Stage 1: whole-action windows (2 context frames, 43 predicted; the horizon grows from
 # 10 frames over 800 steps), teacher forcing, change-weighted L1, 1 free nat per frame.
@@ -23,7 +24,17 @@ OUT=${OUT:-outputs/default_model}
     --horizon 43 --curriculum 300 --own-frames 0.7 --own-frames-ramp 200 --skips last_context \
     --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 802 --checkpoint-every 50 \
     --val-every 200 --cache --out "$OUT/stage2"
-"$BIN/python" -m vpgo.export "$OUT/stage2/final.pt" vpgo/weights/vpgo_small_grasp.pt
+# Stage 3, on the first 1646 episodes (the collection resumed): the own frame fed back with
+# probability 0.9 from the start, and the learning rate warmed up again over 200 steps,
+# then cosine-decayed from 1e-3 to 1e-4 at step 600. (The run was started with --steps 1100
+# and shortened to 600 at step 236, when the shared machine slowed; up to there the two
+# schedules differ by under 1 %.) This stage took validation PSNR from 19.0 to 22.6 dB.
+"$BIN/collect-episodes" --n 1646 --out "$OUT/grasp" --seed 0
+"$BIN/train-vpgo" --data "$OUT/grasp" --config small --init "$OUT/stage2/final.pt" --windows action \
+    --horizon 43 --curriculum 0 --own-frames 0.9 --own-frames-ramp 0 --skips last_context \
+    --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 600 --min-lr 1e-4 \
+    --checkpoint-every 50 --val-every 250 --cache --out "$OUT/stage3"
+"$BIN/python" -m vpgo.export "$OUT/stage3/final.pt" vpgo/weights/vpgo_small_grasp.pt
 mkdir -p examples/sequences
 for name in episode_000043 episode_000048 episode_000068 episode_000071; do  # test split: never trained on
     cp "$OUT/grasp/$name.hdf5" examples/sequences/

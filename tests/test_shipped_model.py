@@ -32,9 +32,11 @@ def test_shipped_model_is_small_weights_only_and_follows_its_actions():
         torch.manual_seed(0)
         return psnr(model.predict(images[:, :2], actions, 1)[:, 0], future).mean().item()
 
-    # Its own actions predict the episodes better than another episode's (measured: +1.2 dB).
+    # Its own actions predict the episodes better than another episode's, and better than
+    # holding the last context frame (measured: 22.9 dB against 17.2 and 19.3).
     ours, shuffled = score(actions), score(actions.roll(1, 0))
-    assert ours > shuffled + 0.5, (ours, shuffled)
+    copy = psnr(images[:, 1:2].expand_as(future), future).mean().item()
+    assert ours > shuffled + 3 and ours > copy + 2, (ours, shuffled, copy)
 
 
 def test_example_goal_is_reachable_and_recorded_with_the_arm_back_and_the_heap_at_rest():
@@ -52,3 +54,24 @@ def test_example_goal_is_reachable_and_recorded_with_the_arm_back_and_the_heap_a
     assert np.linalg.norm(after - before, axis=1).max() / env.config.control_period < 0.01  # at rest
     assert judge(env, goal)["success"]
     env.close()
+
+
+def test_shipped_model_predicts_the_example_goal_better_than_no_change():
+    """The scripted action's predicted last frame is closer to the goal image than the start frame
+    (measured: 24.4 dB against 23.2, average of 8 samples)."""
+    from collect.hierarchy import elementary_movements
+    from planner.predictor import Imagination
+    from planner.semantic import movement_batch
+
+    goal = json.loads((EXAMPLES / "goal.json").read_text())
+    goal_image = torch.from_numpy(iio.imread(EXAMPLES / "goal.png")).permute(2, 0, 1).float()[None] / 255
+    env = PandaHeapEnv()
+    frames, actions = start_episode(env, goal["seed"])
+    movements = elementary_movements(env, SemanticAction.from_json(goal["action"]))
+    env.close()
+    torch.manual_seed(0)
+    imagination = Imagination(model_from_checkpoint(DEFAULT_CHECKPOINT).eval(), samples=4, precision="fp32")
+    final = imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch([movements]))[0, :, -1]
+    start = torch.from_numpy(frames[-1]).permute(2, 0, 1).float()[None] / 255
+    predicted, unchanged = psnr(final, goal_image.expand_as(final)).mean().item(), psnr(start, goal_image).item()
+    assert predicted > unchanged + 0.5, (predicted, unchanged)
