@@ -1,8 +1,9 @@
 """The demo: visual MPC with the shipped VP-GO model towards the example goal image.
 
-Plans one grasp-and-move in the semantic action space from the example scene, executes
-it in the simulator, judges success against the goal's true object positions, and
-prints where the video (camera | model's prediction | goal) and result.json are.
+Plans grasp-and-moves in the semantic action space from the example scene and executes
+them in the simulator (the next planned from what still differs, up to three), judges
+success against the goal's true object positions, and prints where the video
+(camera | model's prediction | goal) and result.json are.
 """
 
 from __future__ import annotations
