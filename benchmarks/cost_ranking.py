@@ -25,9 +25,9 @@ from tqdm import tqdm
 
 from benchmarks.machine import invocation, machine as describe_machine
 from benchmarks.visual_mpc import goals
+from collect.files import recorded_path
 from collect.grasp_sampler import heap_points
 from collect.hierarchy import elementary_movements
-from collect.files import recorded_path
 from planner.cost import COSTS, goal_cost
 from planner.goals import judge, read_goal_image, run_semantic_action, start_episode
 from planner.mpc import MPCConfig, VisualMPC
