@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -40,15 +41,14 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates
     """One row per candidate: its parameters, predicted costs per kind, real costs and verdict."""
     image = read_goal_image(goal_path, env.config.image_size)
     cfg = MPCConfig(samples=samples)
+    cfg = replace(cfg, semantic=replace(cfg.semantic, candidates=candidates))
     mpc = VisualMPC(env, model, image, cfg)
     planner = SemanticPlanner(mpc.imagination, mpc.cost, cfg.semantic, goal_image=image)
     rng = np.random.default_rng(goal["seed"])
     frames, actions = start_episode(env, goal["seed"])
     points = heap_points(env, planner.sampler)
     proposals = planner.read_goal(env, points, frames[-1])
-    thetas = np.column_stack([planner.draw_grasps(points, proposals, candidates, rng),
-                              planner.draw_targets(env, proposals, candidates, rng), np.zeros(candidates)])
-    thetas[0] = planner.central_theta(env, points, proposals)
+    thetas = planner.first_thetas(env, points, proposals, rng)
     semantic = [planner.candidate(env, points, theta) for theta in thetas]
     movements = [elementary_movements(env, a) for a in semantic]
     predicted = mpc.imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch(movements))

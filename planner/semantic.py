@@ -117,6 +117,17 @@ class SemanticPlanner:
             np.mean([env.workspace_low[:2], env.workspace_high[:2]], axis=0)
         return np.array([*medoid(grasps[:, :2]), *target, 0.0])
 
+    def first_thetas(self, env: PandaHeapEnv, points: np.ndarray, proposals: Proposals | None,
+                     rng: np.random.Generator) -> np.ndarray:
+        """The first iteration's candidates (candidates, 5): drawn grasps, targets and yaw
+        offsets, the proposals' centre first (the no-model baseline's choice)."""
+        n = self.cfg.candidates
+        thetas = np.column_stack([self.draw_grasps(points, proposals, n, rng), self.draw_targets(env, proposals, n, rng),
+                                  rng.normal(0.0, self.cfg.yaw_std, n)])
+        if proposals is not None:
+            thetas[0] = self.central_theta(env, points, proposals)
+        return thetas
+
     def central_proposal(self, env: PandaHeapEnv, frame: np.ndarray) -> SemanticPlan | None:
         """The goal image's most central proposal, unpredicted (the no-model baseline); None
         when the heap looks empty."""
@@ -155,11 +166,7 @@ class SemanticPlanner:
         if committed is None:
             if len(points) == 0:
                 return None
-            thetas = np.column_stack([self.draw_grasps(points, proposals, cfg.candidates, rng),
-                                      self.draw_targets(env, proposals, cfg.candidates, rng),
-                                      rng.normal(0.0, cfg.yaw_std, cfg.candidates)])
-            if proposals is not None:
-                thetas[0] = self.central_theta(env, points, proposals)  # the no-model baseline's choice
+            thetas = self.first_thetas(env, points, proposals, rng)
             kind = SEMANTIC_ACTIONS[cfg.kind]
 
             def make(theta: np.ndarray) -> SemanticAction:
