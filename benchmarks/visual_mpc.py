@@ -7,8 +7,9 @@ planners named by --planners in the same process and run, plus three baselines:
 ``random`` (actions from the planners' initial distribution, no model), ``oracle``
 (the scripted semantic action that made the goal: the upper bound) and
 ``oracle-perturbed`` (that action with its grasp point and target each moved 1 cm in
-a seeded random direction: the task's tolerance). Planner names: ``semantic``
-(goal-image proposals + model), ``semantic-uniform`` (uniform proposals + model),
+a seeded random direction: the task's tolerance; ``oracle-perturbed-grasp`` and
+``oracle-perturbed-target``, named in --planners, move only one of them). Planner
+names: ``semantic`` (goal-image proposals + model), ``semantic-uniform`` (uniform proposals + model),
 ``proposals`` (the goal image's central proposal, no model), ``cem``, ``icem`` (on the first
 ``--sequence-tasks`` tasks; ``random`` on the first ``--random-tasks``). It prints and
 writes success rate, the moved object's final error, planning time per replanning and
@@ -36,7 +37,7 @@ from benchmarks.machine import invocation, machine as describe_machine
 from collect.files import recorded_path
 from collect.hierarchy import SemanticAction
 from planner.cost import COSTS
-from planner.goals import (judge, make_goal, perturbed_action, read_goal_image, read_goal_json,
+from planner.goals import (PERTURBED_PARTS, judge, make_goal, perturbed_action, read_goal_image, read_goal_json,
                            run_semantic_action, start_episode)
 from planner.mpc import MPCConfig, VisualMPC
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
@@ -59,8 +60,11 @@ def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConf
     started = time.perf_counter()
     if planner.startswith("oracle"):
         action = SemanticAction.from_json(goal["action"])
+        if planner != "oracle":
+            part = planner.removeprefix("oracle-perturbed").removeprefix("-")
+            action = perturbed_action(action, goal["seed"], parts=(part,) if part else PERTURBED_PARTS)
         start_episode(env, goal["seed"])
-        frames = run_semantic_action(env, action if planner == "oracle" else perturbed_action(action, goal["seed"]))
+        frames = run_semantic_action(env, action)
         plan_seconds, rollouts, steps = [], [], len(frames)
     else:
         image = read_goal_image(goal_path, env.config.image_size)
@@ -118,8 +122,9 @@ def main() -> None:
     parser.add_argument("--out", default="outputs/bench_visual_mpc")
     parser.add_argument("--tasks", type=int, default=20, help="goal tasks, seeds 1000 ..")
     parser.add_argument("--planners", default="semantic,semantic-uniform,proposals,cem,icem",
-                        help="comma-separated: semantic, semantic-uniform, semantic-replan, proposals, cem, icem; "
-                             "random, oracle and oracle-perturbed always run")
+                        help="comma-separated: semantic, semantic-uniform, semantic-replan, proposals, cem, icem, "
+                             "oracle-perturbed-grasp, oracle-perturbed-target; random, oracle and oracle-perturbed "
+                             "always run")
     parser.add_argument("--sequence-tasks", type=int, default=None,
                         help="run cem/icem on only the first N tasks (they cost far more per task)")
     parser.add_argument("--random-tasks", type=int, default=None,

@@ -52,12 +52,21 @@ def run_semantic_action(env: PandaHeapEnv, action: SemanticAction) -> list[np.nd
     return frames
 
 
-def perturbed_action(action: SemanticAction, seed: int, distance: float = PERTURBATION) -> SemanticAction:
-    """``action`` with its grasp point and its target each moved ``distance`` (m) horizontally,
-    in directions drawn from ``seed``: the oracle-perturbed baseline, the task's tolerance."""
+PERTURBED_PARTS = ("grasp", "target")
+
+
+def perturbed_action(action: SemanticAction, seed: int, distance: float = PERTURBATION,
+                     parts: tuple[str, ...] = PERTURBED_PARTS) -> SemanticAction:
+    """``action`` with its grasp point and its target (those of them named in ``parts``) each
+    moved ``distance`` (m) horizontally, in directions drawn from ``seed``: the
+    oracle-perturbed baseline, the task's tolerance. A part left out keeps its scripted
+    value; the other moves as it does when both are perturbed."""
+    if not set(parts) <= set(PERTURBED_PARTS):
+        raise ValueError(f"perturbed parts must be among {PERTURBED_PARTS}, got {parts}")
     angles = np.random.default_rng(seed).uniform(0, 2 * np.pi, 2)
     shifts = distance * np.column_stack([np.cos(angles), np.sin(angles), np.zeros(2)])
-    return replace(action, grasp_point=action.grasp_point + shifts[0], target_point=action.target_point + shifts[1])
+    grasp_shift, target_shift = (shifts[i] * (name in parts) for i, name in enumerate(PERTURBED_PARTS))
+    return replace(action, grasp_point=action.grasp_point + grasp_shift, target_point=action.target_point + target_shift)
 
 
 def make_goal(env: PandaHeapEnv, seed: int, out: str | Path, attempts: int = 10,

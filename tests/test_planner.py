@@ -258,6 +258,13 @@ def test_the_oracle_perturbed_action_moves_grasp_and_target_by_the_same_seeded_c
         shift = moved - original
         assert np.linalg.norm(shift) == pytest.approx(PERTURBATION) and shift[2] == 0
     assert (first.yaw, first.opening) == (action.yaw, action.opening)
+    grasp_only, target_only = perturbed_action(action, 7, parts=("grasp",)), perturbed_action(action, 7, parts=("target",))
+    assert np.array_equal(grasp_only.grasp_point, first.grasp_point) and np.array_equal(grasp_only.target_point,
+                                                                                        action.target_point)
+    assert np.array_equal(target_only.target_point, first.target_point) and np.array_equal(target_only.grasp_point,
+                                                                                           action.grasp_point)
+    with pytest.raises(ValueError, match="perturbed parts"):
+        perturbed_action(action, 7, parts=("yaw",))
 
 
 def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
