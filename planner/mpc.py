@@ -4,13 +4,10 @@
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
 executes its movements (replanning the rest after the elements named in the planner's
 ``replan_after``), then plans the next from what still differs while the step budget
-lasts, some of the image still differs from the goal (``done_pixels``), the observed
-cost keeps falling (``action_patience``) and, after the first action, the best plan is
-predicted to end closer to the goal than staying still. The first action is never
-vetoed so: a model's still prediction drifts less than its moving ones, and the test
-stopped 3 of 10 tasks before they acted (benchmarks.cost_ranking's); later, it keeps a
-run from undoing a first action that reached the goal but left some pixels differing
-(4 of 20 benchmark tasks without it). Two baselines use no model:
+lasts, some of the image still differs from the goal (``done_pixels``) and the observed
+cost keeps falling (``action_patience``). There is no "predicted better than staying
+still" test: a model's still prediction drifts less than its moving ones, so the test
+vetoed the best plan of 3 of 10 tasks (benchmarks.cost_ranking's). Two baselines use no model:
 ``proposals`` executes the goal image's most central proposal (see
 :mod:`planner.proposals`), ``random`` acts from the planners' initial action distribution.
 """
@@ -23,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from collect.hierarchy import SEMANTIC_ACTIONS, STILL_ACTION, Movement, perform
+from collect.hierarchy import SEMANTIC_ACTIONS, Movement, perform
 from planner.cost import goal_cost
 from planner.goals import start_episode
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
@@ -172,10 +169,6 @@ class VisualMPC:
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
                 return
-            if self.cfg.planner == "semantic" and trajectory.semantic_actions and \
-                    result.cost >= self._still_cost(trajectory, len(result.movements)):
-                trajectory.stop_reason = "no further plan is predicted to end closer to the goal than staying still"
-                return
             if not self._execute_semantic(trajectory, planner, result, rng):
                 trajectory.stop_reason = "step budget used"
                 return
@@ -186,12 +179,6 @@ class VisualMPC:
             if since_best >= self.cfg.action_patience:
                 trajectory.stop_reason = f"observed cost did not fall for {since_best} action(s)"
                 return
-
-    def _still_cost(self, trajectory: Trajectory, steps: int) -> float:
-        """Predicted cost of holding still for ``steps`` steps: what a further action must beat."""
-        still = np.tile(np.asarray(STILL_ACTION), (1, steps, 1))
-        predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions), still)
-        return float(self.cost(predicted)[0])
 
     def _execute_semantic(self, trajectory: Trajectory, planner: SemanticPlanner, result: SemanticPlan,
                           rng: np.random.Generator) -> bool:

@@ -2,7 +2,7 @@
 # Reproduce the shipped default model (vpgo/weights/vpgo_small_grasp.pt) from scratch,
 # and the example sequences shipped beside it. See docs/model-card.md. On 2 cores: the
 # collection about 75 min alone, stage 1 about 10 min, stage 2 about 60 min (4.5 s per step
-# at 43 frames with scheduled sampling), stage 3 about 45 min, stage 4 about 85 min.
+# at 43 frames with scheduled sampling), stage 3 about 45 min.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 OUT=${OUT:-outputs/default_model}
@@ -34,16 +34,7 @@ OUT=${OUT:-outputs/default_model}
     --horizon 43 --curriculum 0 --own-frames 0.9 --own-frames-ramp 0 --skips last_context \
     --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 600 --min-lr 1e-4 \
     --checkpoint-every 50 --val-every 250 --cache --out "$OUT/stage3"
-# Stage 4, same data: warm-up again to a peak of 5e-4 over 200 steps, then cosine decay to
-# 1e-5 at step 1000. (The run was started with --steps 1200 and shortened to 1000 at step
-# 697, when the shared machine slowed, so up to there its rate followed the 1200-step
-# curve: 2.6e-4 at step 697, where this command's curve is at 1.6e-4.) Validation PSNR
-# 22.6 -> 23.5 dB.
-"$BIN/train-vpgo" --data "$OUT/grasp" --config small --init "$OUT/stage3/final.pt" --windows action \
-    --horizon 43 --curriculum 0 --own-frames 0.9 --own-frames-ramp 0 --skips last_context \
-    --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 1000 --lr 5e-4 --min-lr 1e-5 \
-    --checkpoint-every 50 --val-every 300 --cache --out "$OUT/stage4"
-"$BIN/python" -m vpgo.export "$OUT/stage4/final.pt" vpgo/weights/vpgo_small_grasp.pt
+"$BIN/python" -m vpgo.export "$OUT/stage3/final.pt" vpgo/weights/vpgo_small_grasp.pt
 mkdir -p examples/sequences
 for name in episode_000043 episode_000048 episode_000068 episode_000071; do  # test split: never trained on
     cp "$OUT/grasp/$name.hdf5" examples/sequences/

@@ -290,32 +290,6 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
     env.close()
 
 
-@pytest.mark.parametrize("still_cost, actions", [(0.5, 1), (2.0, 2)])
-def test_a_semantic_run_acts_again_only_when_the_model_predicts_acting_beats_staying_still(goal_task, monkeypatch,
-                                                                                           still_cost, actions):
-    path, goal = goal_task
-    scripted = SemanticAction.from_json(goal["action"])
-    env = PandaHeapEnv()
-    above = np.array([0.0, 0.0, 0.12])  # closes on air: moves nothing, so the run does not look done
-    missed = replace(scripted, grasp_point=scripted.grasp_point + above, target_point=scripted.target_point + above)
-    plans = iter([missed, scripted])
-
-    def plan(planner, env, frames, past_actions, rng, committed=None, from_element=0):
-        from collect.hierarchy import elementary_movements
-
-        action = next(plans, None)
-        return None if action is None else SemanticPlan(action, elementary_movements(env, action), 0, None, 1.0, 0, 0.0, [])
-
-    monkeypatch.setattr(SemanticPlanner, "plan", plan)
-    monkeypatch.setattr(VisualMPC, "_still_cost", lambda self, trajectory, steps: still_cost)
-    trajectory = VisualMPC(env, None, read_goal_image(path, env.config.image_size),
-                           MPCConfig(planner="semantic")).run(goal["seed"])
-    assert len(trajectory.semantic_actions) == actions, trajectory.stop_reason
-    if actions == 1:  # the first action is never vetoed; the second is predicted no better than staying still
-        assert "staying still" in trajectory.stop_reason
-    env.close()
-
-
 def test_goal_costs_score_what_they_say():
     goal = torch.zeros(3, 4, 5)
     frames = torch.zeros(2, 1, 3, 3, 4, 5)  # (candidates, samples, frames, 3, h, w)
