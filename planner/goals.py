@@ -65,7 +65,8 @@ def perturbed_action(action: SemanticAction, seed: int, distance: float = PERTUR
         raise ValueError(f"perturbed parts must be among {PERTURBED_PARTS}, got {parts}")
     angles = np.random.default_rng(seed).uniform(0, 2 * np.pi, 2)
     shifts = distance * np.column_stack([np.cos(angles), np.sin(angles), np.zeros(2)])
-    grasp_shift, target_shift = (shifts[i] * (name in parts) for i, name in enumerate(PERTURBED_PARTS))
+    grasp_shift = shifts[0] if "grasp" in parts else 0.0
+    target_shift = shifts[1] if "target" in parts else 0.0
     return replace(action, grasp_point=action.grasp_point + grasp_shift, target_point=action.target_point + target_shift)
 
 
