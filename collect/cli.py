@@ -34,7 +34,7 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 def collect_main(argv: list[str] | None = None) -> None:
     from collect.episode_file import ENCODINGS
-    from collect.runner import POLICIES, CollectConfig, collect
+    from collect.runner import POLICIES, CollectConfig, CollectionStopped, collect
 
     default = CollectConfig(n=1, out=Path("."))
     parser = argparse.ArgumentParser(prog="collect-episodes",
@@ -60,10 +60,15 @@ def collect_main(argv: list[str] | None = None) -> None:
     except PathArgumentError as error:
         sys.exit(f"collect-episodes: {error}")
 
-    summary = collect(CollectConfig(n=args.n, out=args.out, seed=args.seed, workers=args.workers,
-                                    image_size=args.image_size, policy=args.policy, shard=args.shard,
-                                    actions_per_episode=args.actions_per_episode,
-                                    image_encoding=args.image_encoding), progress=not args.quiet)
+    try:
+        summary = collect(CollectConfig(n=args.n, out=args.out, seed=args.seed, workers=args.workers,
+                                        image_size=args.image_size, policy=args.policy, shard=args.shard,
+                                        actions_per_episode=args.actions_per_episode,
+                                        image_encoding=args.image_encoding), progress=not args.quiet)
+    except CollectionStopped as stopped:
+        on_disk = len(list(args.out.glob("episode_*.hdf5")))
+        sys.exit(f"collect-episodes: stopped by {stopped}; {on_disk} complete episodes in {args.out}, "
+                 "the same command resumes")
     rate = summary["grasp_success_rate"]
     print(f"{summary['episodes']} episodes, {summary['frames']} frames in {args.out}"
           + (f", grasp success {rate:.1%} ({summary['grasp_successes']}/{summary['grasp_attempts']})"

@@ -4,6 +4,8 @@ Episode ``i`` of a run always gets the same seed (from the run's ``--seed`` and
 ``i``), whichever worker or shard collects it, so shards of a cluster array job
 combine into exactly the dataset one machine would have written. Finished
 episodes are files named ``episode_{i:06d}.hdf5``; a restarted run skips them.
+SIGINT or SIGTERM stops the workers and raises :class:`CollectionStopped`; the
+episodes being written then are partial files, removed when the run resumes.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import signal
+import threading
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -25,6 +29,19 @@ from collect.policies import RandomPolicyConfig, grasp_episode, random_episode
 
 POLICIES = ("grasp", "random")
 MAX_ATTEMPTS = 3  # physics failures retried with a fresh seed before giving up on an episode
+
+
+class CollectionStopped(Exception):
+    """A signal stopped the collection; every episode file under its final name is complete."""
+
+
+def _raise_stopped(signum: int, _frame) -> None:
+    raise CollectionStopped(signal.Signals(signum).name)
+
+
+def _ignore_sigint() -> None:
+    """Workers leave Ctrl-C to the parent, which terminates them (no traceback per worker)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @dataclass(frozen=True)
@@ -117,8 +134,10 @@ def collect(cfg: CollectConfig, progress: bool = True) -> dict:
         stream = map(_collect_one, jobs)
         pool = None
     else:
-        pool = mp.get_context("spawn").Pool(cfg.workers)
+        pool = mp.get_context("spawn").Pool(cfg.workers, initializer=_ignore_sigint)
         stream = pool.imap_unordered(_collect_one, jobs)
+    stoppable = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGINT, signal.SIGTERM)} if stoppable else {}
     try:
         for result in stream:
             results.append(result)
@@ -132,6 +151,8 @@ def collect(cfg: CollectConfig, progress: bool = True) -> dict:
         bar.close()
         if pool is not None:
             pool.terminate()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     elapsed = time.perf_counter() - start
     summary = summarise(out, indices)
     summary.update({
