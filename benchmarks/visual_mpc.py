@@ -68,12 +68,15 @@ def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConf
         plan_seconds, rollouts, steps = [], [], len(frames)
     else:
         image = read_goal_image(goal_path, env.config.image_size)
-        trajectory = VisualMPC(env, model, image, cfg).run(goal["seed"])
+        trajectory = VisualMPC(env, model, image, cfg, observe=lambda: judge(env, goal)).run(goal["seed"])
         plan_seconds, rollouts, steps = trajectory.plan_seconds, trajectory.rollouts, len(trajectory.actions) - 1
+        after_actions = [{"differing_pixels": a["differing_pixels_after"],
+                          **{k: a["observed"][k] for k in ("success", "moved_object_error", "max_other_error")}}
+                         for a in trajectory.semantic_actions if "observed" in a]
     verdict = judge(env, goal)
     return {"planner": planner, "seed": goal["seed"], "success": verdict["success"],
             "moved_object_error": verdict["moved_object_error"], "max_other_error": verdict["max_other_error"],
-            "steps": steps, "plan_seconds": plan_seconds, "rollouts": rollouts,
+            "steps": steps, "plan_seconds": plan_seconds, "rollouts": rollouts, "after_actions": after_actions,
             "wall_seconds": time.perf_counter() - started}
 
 
@@ -100,8 +103,8 @@ def optimiser_budgets(env, model, goal_path: Path, goal: dict, cfg: MPCConfig, b
 
 
 def table(rows: list[dict], planners: list[str]) -> str:
-    lines = ["| planner | tasks | success | moved-object error (cm) | planning s / replan | rollouts / replan |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| planner | tasks | success | success after the first action | moved-object error (cm) | "
+             "planning s / replan | rollouts / replan |", "|---|---|---|---|---|---|---|"]
     for planner in planners:
         mine = [r for r in rows if r["planner"] == planner]
         if not mine:
@@ -110,7 +113,9 @@ def table(rows: list[dict], planners: list[str]) -> str:
         error = np.array([r["moved_object_error"] for r in mine]) * 100
         seconds = [s for r in mine for s in r["plan_seconds"]]
         rollouts = [n for r in mine for n in r["rollouts"]]
-        lines.append(f"| {planner} | {len(mine)} | {wins}/{len(mine)} ({100 * wins / len(mine):.0f}%) | "
+        judged = [r["after_actions"] for r in mine if r.get("after_actions")]
+        first = f"{sum(a[0]['success'] for a in judged)}/{len(judged)}" if judged else "-"
+        lines.append(f"| {planner} | {len(mine)} | {wins}/{len(mine)} ({100 * wins / len(mine):.0f}%) | {first} | "
                      f"{np.median(error):.1f} median, {error.mean():.1f} mean | "
                      f"{np.mean(seconds) if seconds else 0:.1f} | {np.mean(rollouts) if rollouts else 0:.0f} |")
     return "\n".join(lines)

@@ -15,6 +15,7 @@ vetoed the best plan of 3 of 10 tasks (benchmarks.cost_ranking's). Two baselines
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,14 +82,16 @@ def _uint8(frame: torch.Tensor) -> np.ndarray:
 
 class VisualMPC:
     def __init__(self, env: PandaHeapEnv, model, goal_image: np.ndarray, cfg: MPCConfig = MPCConfig(),
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", observe: Callable[[], dict] | None = None):
+        """``observe``, if given, is called after each semantic action and what it returns is kept
+        with the action (``"observed"``): a benchmark's judge, never read by the planner."""
         if cfg.planner not in PLANNERS:
             raise ValueError(f"--planner must be one of {PLANNERS}, got {cfg.planner!r}")
         elements = SEMANTIC_ACTIONS[cfg.semantic.kind].element_names
         if not set(cfg.semantic.replan_after) <= set(elements[:-1]):
             raise ValueError(f"--replan-after must name elements of {cfg.semantic.kind} before its last, "
                              f"{', '.join(elements[:-1])}; got {', '.join(cfg.semantic.replan_after)}")
-        self.env, self.model, self.cfg = env, model, cfg
+        self.env, self.model, self.cfg, self.observe = env, model, cfg, observe
         self.goal_image = goal_image
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
         self.imagination = Imagination(model, samples=cfg.samples, device=device, precision=cfg.precision) if model is not None else None
@@ -157,9 +160,13 @@ class VisualMPC:
     def _run_semantic(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
         planner = SemanticPlanner(self.imagination, self.cost, self.cfg.semantic, goal_image=self.goal_image)
         best, since_best = trajectory.costs[-1], 0
+
+        def differing_pixels() -> int:
+            return int(difference_mask(trajectory.frames[-1], self.goal_image, planner.proposal_cfg).sum())
+
+        differing = differing_pixels()
         while True:
-            if difference_mask(trajectory.frames[-1], self.goal_image, planner.proposal_cfg).sum() < \
-                    self.cfg.done_pixels:
+            if differing < self.cfg.done_pixels:
                 trajectory.stop_reason = "the scene looks like the goal image"
                 return
             if self.cfg.planner == "proposals":
@@ -172,6 +179,10 @@ class VisualMPC:
             if not self._execute_semantic(trajectory, planner, result, rng):
                 trajectory.stop_reason = "step budget used"
                 return
+            differing = differing_pixels()
+            trajectory.semantic_actions[-1]["differing_pixels_after"] = differing
+            if self.observe is not None:
+                trajectory.semantic_actions[-1]["observed"] = self.observe()
             if trajectory.costs[-1] < best - 1e-9:
                 best, since_best = trajectory.costs[-1], 0
             else:

@@ -282,10 +282,13 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
         return None if action is None else SemanticPlan(action, elementary_movements(env, action), 0, None, float("nan"), 0, 0.0, [])
 
     monkeypatch.setattr(SemanticPlanner, "central_proposal", next_plan)
-    trajectory = VisualMPC(env, None, read_goal_image(path, env.config.image_size),
-                           MPCConfig(planner="proposals")).run(goal["seed"])
+    trajectory = VisualMPC(env, None, read_goal_image(path, env.config.image_size), MPCConfig(planner="proposals"),
+                           observe=lambda: judge(env, goal)).run(goal["seed"])
     assert len(trajectory.semantic_actions) == 2, trajectory.stop_reason
-    assert trajectory.semantic_actions[0]["grasp_point"] == list(missed.grasp_point)
+    first, second = trajectory.semantic_actions
+    assert first["grasp_point"] == list(missed.grasp_point)
+    assert not first["observed"]["success"] and second["observed"]["success"]  # judged after each action
+    assert second["differing_pixels_after"] < first["differing_pixels_after"]
     assert judge(env, goal)["success"]
     env.close()
 
