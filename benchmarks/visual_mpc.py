@@ -37,8 +37,8 @@ from benchmarks.machine import invocation, machine as describe_machine
 from collect.files import recorded_path
 from collect.hierarchy import SemanticAction
 from planner.cost import COSTS
-from planner.goals import (PERTURBED_PARTS, judge, make_goal, perturbed_action, read_goal_image, read_goal_json,
-                           run_semantic_action, start_episode)
+from planner.goals import (PERTURBED_PARTS, GoalError, judge, make_goal, perturbed_action, read_goal_image,
+                           read_goal_json, run_semantic_action, start_episode)
 from planner.mpc import MPCConfig, VisualMPC
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
 from planner.run import load_planning_model
@@ -46,12 +46,19 @@ from planner.semantic import parse_element_names
 from sim.env import PandaHeapEnv
 
 
-def goals(env: PandaHeapEnv, out: Path, seeds: list[int]) -> dict[int, tuple[Path, dict]]:
+def goals(env: PandaHeapEnv, out: Path, seeds: list[int], skip_unusable: bool = False) -> dict[int, tuple[Path, dict]]:
+    """Goal image and goal.json per seed, made under OUT/goals/ or read back; with
+    ``skip_unusable``, a seed without a usable goal is left out (and said) instead of an error."""
     made = {}
     for seed in tqdm(seeds, desc="goals", unit="task"):
         path = out / "goals" / str(seed) / "goal.png"
         goal = read_goal_json(path) if path.is_file() else None
-        made[seed] = (path, goal if goal is not None else make_goal(env, seed, path))
+        try:
+            made[seed] = (path, goal if goal is not None else make_goal(env, seed, path))
+        except GoalError as error:
+            if not skip_unusable:
+                raise
+            tqdm.write(f"left out: {error}")
     return made
 
 

@@ -40,7 +40,7 @@ class MPCConfig:
     max_steps: int = 135  # environment steps after the still start: room for three grasp-and-moves of ~45
     patience: int = 10  # cem/icem stop when the observed cost has not improved for this many steps
     action_patience: int = 2  # semantic stops when it has not improved for this many actions
-    done_pixels: int = 10  # ... and when fewer pixels than this differ from the goal (planner.proposals)
+    done_pixels: int = 30  # ... and when fewer pixels than this differ from the goal: benchmarks.goal_reached
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
