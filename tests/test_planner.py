@@ -293,6 +293,15 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
     env.close()
 
 
+def test_goal_reached_counts_the_runs_each_threshold_would_stop():
+    from benchmarks.goal_reached import table
+
+    rows = [{"success": True, "differing_pixels": 5}, {"success": True, "differing_pixels": 35},
+            {"success": False, "differing_pixels": 25}, {"success": False, "differing_pixels": 90}]
+    text = table(rows)
+    assert "| 10 | 1/2 | 0/2 |" in text and "| 30 | 1/2 | 1/2 |" in text and "| 40 | 2/2 | 1/2 |" in text
+
+
 def test_goal_costs_score_what_they_say():
     goal = torch.zeros(3, 4, 5)
     frames = torch.zeros(2, 1, 3, 3, 4, 5)  # (candidates, samples, frames, 3, h, w)
