@@ -4,7 +4,7 @@
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
 executes its movements (replanning the rest after the elements named in the planner's
 ``replan_after``), then plans the next from what still differs while the step budget
-lasts, some of the image still differs from the goal (``done_pixels``) and the observed
+lasts, some of the image still differs from the goal (``done_fraction``) and the observed
 cost keeps falling (``action_patience``). There is no "predicted better than staying
 still" test: a model's still prediction drifts less than its moving ones, so the test
 vetoed the best plan of 3 of 10 tasks (benchmarks.cost_ranking's). Two baselines use no model:
@@ -40,7 +40,9 @@ class MPCConfig:
     max_steps: int = 135  # environment steps after the still start: room for three grasp-and-moves of ~45
     patience: int = 10  # cem/icem stop when the observed cost has not improved for this many steps
     action_patience: int = 2  # semantic stops when it has not improved for this many actions
-    done_pixels: int = 30  # ... and when fewer pixels than this differ from the goal: benchmarks.goal_reached
+    # ... and when fewer pixels differ from the goal than this fraction of those that differed
+    # at the start (benchmarks.goal_reached: the fraction separates reached goals better than a count)
+    done_fraction: float = 0.35
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
@@ -164,9 +166,9 @@ class VisualMPC:
         def differing_pixels() -> int:
             return int(difference_mask(trajectory.frames[-1], self.goal_image, planner.proposal_cfg).sum())
 
-        differing = differing_pixels()
+        differing = at_start = differing_pixels()
         while True:
-            if differing < self.cfg.done_pixels:
+            if differing < self.cfg.done_fraction * at_start:
                 trajectory.stop_reason = "the scene looks like the goal image"
                 return
             if self.cfg.planner == "proposals":

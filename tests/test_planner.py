@@ -296,10 +296,14 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
 def test_goal_reached_counts_the_runs_each_threshold_would_stop():
     from benchmarks.goal_reached import table
 
-    rows = [{"success": True, "differing_pixels": 5}, {"success": True, "differing_pixels": 35},
-            {"success": False, "differing_pixels": 25}, {"success": False, "differing_pixels": 90}]
+    rows = [{"success": True, "differing_pixels": 5, "start_differing_pixels": 100},
+            {"success": True, "differing_pixels": 35, "start_differing_pixels": 140},
+            {"success": False, "differing_pixels": 25, "start_differing_pixels": 50},
+            {"success": False, "differing_pixels": 90, "start_differing_pixels": 100}]
     text = table(rows)
-    assert "| 10 | 1/2 | 0/2 |" in text and "| 30 | 1/2 | 1/2 |" in text and "| 40 | 2/2 | 1/2 |" in text
+    assert "| 10 pixels | 1/2 | 0/2 |" in text and "| 30 pixels | 1/2 | 1/2 |" in text
+    assert "| 40 pixels | 2/2 | 1/2 |" in text and "| 30% of the start's | 2/2 | 0/2 |" in text
+    assert "| 50% of the start's | 2/2 | 0/2 |" in text
 
 
 def test_goal_costs_score_what_they_say():
