@@ -35,7 +35,7 @@ from sim.env import PandaHeapEnv
 @dataclass(frozen=True)
 class SemanticPlannerConfig:
     iterations: int = 3
-    candidates: int = 32  # per iteration: 96 rollouts, 8 s a plan on 2 cores in bf16 (benchmarks.plan_time)
+    candidates: int = 32  # per iteration: 96 rollouts, 6.7 s a plan on 2 cores in bf16 (benchmarks.plan_time)
     elites: int = 6
     yaw_std: float = 0.0  # rad, first-iteration spread of the yaw offset: the heuristic's yaw by default
     proposals: str = "goal"  # first-iteration grasp points and targets: "goal" (read from the image) or "uniform"

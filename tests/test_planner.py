@@ -289,6 +289,7 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
     assert first["grasp_point"] == list(missed.grasp_point)
     assert not first["observed"]["success"] and second["observed"]["success"]  # judged after each action
     assert second["differing_pixels_after"] < first["differing_pixels_after"]
+    assert trajectory.stop_reason == "the scene looks like the goal image"  # not asked for a third plan
     assert judge(env, goal)["success"]
     env.close()
 
