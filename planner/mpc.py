@@ -168,7 +168,7 @@ class VisualMPC:
 
         differing = at_start = differing_pixels()
         while True:
-            if differing < self.cfg.done_fraction * at_start:
+            if differing == 0 or differing < self.cfg.done_fraction * at_start:
                 trajectory.stop_reason = "the scene looks like the goal image"
                 return
             if self.cfg.planner == "proposals":
