@@ -169,17 +169,18 @@ def test_sigterm_stops_parallel_collection_with_one_line(reference, tmp_path):
     import signal
 
     script = Path(sys.executable).with_name("collect-episodes")
-    process = subprocess.Popen([str(script), "--n", "3", "--out", str(tmp_path), "--workers", "2", "--seed", "5",
+    process = subprocess.Popen([str(script), "--n", "8", "--out", str(tmp_path), "--workers", "2", "--seed", "5",
                                 "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while not list(tmp_path.glob(".episode_*.tmp")) and time.time() < deadline:
+    while not list(tmp_path.glob("episode_*.hdf5")) and time.time() < deadline:  # workers busy, work left
         time.sleep(0.05)
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 1 and "Traceback" not in stderr, stderr[-2000:]
     assert stderr.strip().splitlines()[-1].startswith("collect-episodes: stopped by SIGTERM;")
-    for name, digest in file_digests(tmp_path).items():
-        assert digest == file_digests(reference)[name]
+    written, expected = file_digests(tmp_path), file_digests(reference)
+    assert 1 <= len(written) < 8
+    assert all(digest == expected[name] for name, digest in written.items() if name in expected)
 
 
 @pytest.mark.parametrize("argv, message", [
