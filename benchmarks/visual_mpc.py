@@ -12,8 +12,10 @@ a seeded random direction: the task's tolerance; ``oracle-perturbed-grasp`` and
 names: ``semantic`` (goal-image proposals + model), ``semantic-uniform`` (uniform proposals + model),
 ``proposals`` (the goal image's central proposal, no model), ``cem``, ``icem`` (on the first
 ``--sequence-tasks`` tasks; ``random`` on the first ``--random-tasks``). It prints and
-writes success rate, the moved object's final error, planning time per replanning and
-model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comparison
+writes success rate, success after the first action (each semantic run is judged on
+simulator truth after every action, kept per row in ``after_actions`` with the pixels
+still differing from the goal), the moved object's final error, planning time per
+replanning and model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comparison
 at equal final cost: both optimisers on the same first planning problem of each task
 at several sample budgets, reporting the predicted cost each reaches. The planner
 ``semantic-replan`` is ``semantic`` replanning the target after ``--replan-after``.
