@@ -37,10 +37,11 @@ from planner.semantic import SemanticPlanner, movement_batch
 from sim.env import PandaHeapEnv
 
 
-def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates: int, samples: int) -> list[dict]:
+def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates: int, samples: int,
+               temperature: float = 1.0) -> list[dict]:
     """One row per candidate: its parameters, predicted costs per kind, real costs and verdict."""
     image = read_goal_image(goal_path, env.config.image_size)
-    cfg = MPCConfig(samples=samples)
+    cfg = MPCConfig(samples=samples, temperature=temperature)
     cfg = replace(cfg, semantic=replace(cfg.semantic, candidates=candidates))
     mpc = VisualMPC(env, model, image, cfg)
     planner = SemanticPlanner(mpc.imagination, mpc.cost, cfg.semantic, goal_image=image)
@@ -99,6 +100,8 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=6, help="goal tasks, seeds 1000 ..")
     parser.add_argument("--candidates", type=int, default=32)
     parser.add_argument("--samples", type=int, default=1, help="model samples per candidate")
+    parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
+                        help="scale of the model's latent noise; 0 predicts the prior's mean")
     args = parser.parse_args()
 
     out = Path(args.out)
@@ -112,7 +115,7 @@ def main() -> None:
     done = {r["seed"] for r in rows}
     with open(path, "a") as log:
         for seed in tqdm([s for s in seeds if s not in done], desc="ranking probe", unit="task"):
-            for row in probe_task(env, model, *tasks[seed], args.candidates, args.samples):
+            for row in probe_task(env, model, *tasks[seed], args.candidates, args.samples, args.temperature):
                 rows.append(row)
                 log.write(json.dumps(row) + "\n")
             log.flush()

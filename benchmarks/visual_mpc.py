@@ -146,6 +146,8 @@ def main() -> None:
     parser.add_argument("--sequence-samples", type=int, default=None, help="cem/icem samples (default 200)")
     parser.add_argument("--max-steps", type=int, default=MPCConfig.max_steps)
     parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost, help="the planners' goal cost")
+    parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
+                        help="scale of the model's latent noise; 0 predicts the prior's mean")
     parser.add_argument("--replan-after", default="lift",
                         help="elements after which the planner 'semantic-replan' replans the target")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
@@ -155,7 +157,7 @@ def main() -> None:
     out = Path(args.out)
     env = PandaHeapEnv()
     model, checkpoint = load_planning_model(args.checkpoint, "cpu", env.config.image_size)
-    cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost)
+    cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost, temperature=args.temperature)
     if args.sequence_samples:
         cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),
                       icem=replace(cfg.icem, samples=args.sequence_samples))

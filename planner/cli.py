@@ -27,6 +27,8 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--replan-after", default="", metavar="ELEMENTS",
                         help="semantic: replan the target after these elements, e.g. lift (comma-separated)")
     parser.add_argument("--model-samples", type=int, default=1, help="model samples averaged per candidate")
+    parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
+                        help="scale of the model's latent noise; 0 predicts the prior's mean")
     parser.add_argument("--proposals", choices=PROPOSALS, default=MPCConfig().semantic.proposals,
                         help="semantic: first-iteration grasp points and targets read from the goal image, "
                              "or uniform")
@@ -44,7 +46,7 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     from vpgo.checkpoint import CheckpointError
 
     cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples,
-                    precision=args.precision)
+                    temperature=args.temperature, precision=args.precision)
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),

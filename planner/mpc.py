@@ -48,6 +48,7 @@ class MPCConfig:
     cost: str = "l2"
     final_weight: float = 1.0  # the goal shows the end state: score the last predicted frame
     samples: int = 1  # model samples per candidate
+    temperature: float = 1.0  # latent prior's; 0 predicts its mean
     precision: str = "bf16"  # of the model's predictions (see planner.predictor.Imagination)
     # Initial action spread (dx, dy, dz m; dyaw rad; gripper): Visual Foresight's, scaled to
     # this environment's 3 cm / 0.2 rad step bounds.
@@ -96,7 +97,8 @@ class VisualMPC:
         self.env, self.model, self.cfg, self.observe = env, model, cfg, observe
         self.goal_image = goal_image
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
-        self.imagination = Imagination(model, samples=cfg.samples, device=device, precision=cfg.precision) if model is not None else None
+        self.imagination = Imagination(model, samples=cfg.samples, temperature=cfg.temperature,
+                                       device=device, precision=cfg.precision) if model is not None else None
         encoder = getattr(model, "encoder", None)
         self.cost = lambda frames: goal_cost(frames, self.goal, cfg.cost, cfg.final_weight, encoder)  # noqa: E731
         bound = env.config.max_translation

@@ -1,6 +1,6 @@
 """The inference API planners use, and the checks that a model fits the environment.
 
-A model is anything with ``predict(context_frames, actions, samples) -> frames``:
+A model is anything with ``predict(context_frames, actions, samples, temperature=) -> frames``:
 context (B, c, 3, H, W) in [0, 1], actions (B, c - 1 + horizon, A), result
 (B, samples, horizon, 3, H, W); VP-GO's :meth:`vpgo.model.VPGO.predict` is one.
 """
@@ -18,7 +18,8 @@ PRECISIONS = ("bf16", "fp32")
 
 
 class VideoModel(Protocol):
-    def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1) -> torch.Tensor: ...
+    def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1,
+                temperature: float = 1.0) -> torch.Tensor: ...
 
 
 class ModelMismatch(ValueError):
@@ -45,6 +46,7 @@ class Imagination:
     model: VideoModel
     context: int = 2
     samples: int = 1  # model samples per candidate
+    temperature: float = 1.0  # of the latent's prior (0: its mean, a deterministic prediction)
     chunk: int = 256  # candidates per model call
     device: str | torch.device = "cpu"
     precision: str = "bf16"  # bf16 autocast (predictions 39-42 dB from fp32's, ~1.7x faster on CPU) or fp32
@@ -65,5 +67,5 @@ class Imagination:
             batch = actions[start: start + self.chunk].to(self.device)
             ctx = context[None].expand(len(batch), -1, -1, -1, -1).to(self.device)
             with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
-                out.append(self.model.predict(ctx, batch, self.samples).float().cpu())
+                out.append(self.model.predict(ctx, batch, self.samples, temperature=self.temperature).float().cpu())
         return torch.cat(out)

@@ -87,6 +87,17 @@ def test_prior_samples_differ_and_are_reproducible():
     assert not torch.allclose(first[:, 0], first[:, 1])
 
 
+def test_temperature_zero_rolls_out_the_prior_mean():
+    model = VPGO(CONFIGS["tiny"]).eval()
+    images, actions, _, _ = batch()
+    mean = model.predict(images[:, :2], actions, samples=3, temperature=0.0)
+    assert torch.equal(mean[:, 0], mean[:, 1]) and torch.equal(mean[:, 0], mean[:, 2])
+    nearer = model.predict(images[:, :2], actions, samples=8, temperature=0.25)
+    farther = model.predict(images[:, :2], actions, samples=8, temperature=1.0)
+    spread = lambda x: (x - mean[:, :1]).abs().mean().item()  # noqa: E731
+    assert 0 < spread(nearer) < spread(farther)
+
+
 def run_config(data: Path, out: Path, **changes) -> TrainConfig:
     base = TrainConfig(data=(str(data),), out=str(out), config="tiny", steps=6, batch_size=4, lr=3e-3,
                        warmup=1, log_every=1, checkpoint_every=1000, val_every=1000, progress=False)

@@ -270,13 +270,15 @@ class VPGO(nn.Module):
 
     @torch.no_grad()
     def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1,
-                states: torch.Tensor | None = None, labels: torch.Tensor | None = None) -> torch.Tensor:
+                states: torch.Tensor | None = None, labels: torch.Tensor | None = None,
+                temperature: float = 1.0) -> torch.Tensor:
         """Sample futures from the learned prior, all B x samples rollouts in one batch.
 
         context_frames (B, c, 3, H, W); actions (B, c - 1 + horizon, A): those between
         the context frames, then the future ones; states (B, c, S) (only the context is
-        known; later states are not used); labels (B, c - 1 + horizon). Returns
-        (B, samples, horizon, 3, H, W).
+        known; later states are not used); labels (B, c - 1 + horizon). ``temperature``
+        scales the latent's prior standard deviation: 0 rolls out the prior's mean, one
+        deterministic future per input. Returns (B, samples, horizon, 3, H, W).
         """
         b, c = context_frames.shape[:2]
         horizon = actions.shape[1] - (c - 1)
@@ -294,7 +296,7 @@ class VPGO(nn.Module):
             offset = None if offsets is None else offsets[:, step - 1]
             conditioning = self._conditioning(actions[:, step - 1], state, label, offset)
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
-            z = mu_p + torch.randn_like(mu_p) * torch.exp(0.5 * logvar_p)
+            z = mu_p + temperature * torch.randn_like(mu_p) * torch.exp(0.5 * logvar_p)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
