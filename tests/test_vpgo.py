@@ -226,6 +226,18 @@ def test_checkpoints_from_before_a_config_field_existed_load_with_its_default(tm
         check_same_config(path, config, asdict(replace(CONFIGS["tiny"], action_offsets=True)))
 
 
+def test_fine_tuning_may_change_the_decoder_skips_but_not_the_architecture(tmp_path):
+    from vpgo.checkpoint import FINE_TUNABLE, check_same_config, save_checkpoint
+
+    config = asdict(CONFIGS["tiny"])
+    path = save_checkpoint(tmp_path / "w.pt", {"model": VPGO(CONFIGS["tiny"]).state_dict(), "model_config": config})
+    check_same_config(path, config, asdict(replace(CONFIGS["tiny"], skips="latest")), may_differ=FINE_TUNABLE)
+    with pytest.raises(CheckpointError, match="skips"):
+        check_same_config(path, config, asdict(replace(CONFIGS["tiny"], skips="latest")))
+    with pytest.raises(CheckpointError, match="width"):
+        check_same_config(path, config, asdict(replace(CONFIGS["tiny"], width=0.5)), may_differ=FINE_TUNABLE)
+
+
 def test_two_process_gloo_ddp(episode_dir, tmp_path):
     script = Path(sys.executable).with_name("train-vpgo")
     assert script.exists(), "the package is not installed: pip install -e ."

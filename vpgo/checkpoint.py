@@ -60,14 +60,20 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
     return model
 
 
-def check_same_config(path: str | Path, saved: dict, expected: dict) -> None:
-    """Refuse weights made for another architecture, naming the fields that differ. A field
-    the checkpoint lacks (added to VPGOConfig since) counts as its default: the old behaviour."""
+# Config fields that change what the weights are applied to, not their shapes or meaning:
+# fine-tuning may change them (decoder skips from the last context frame or the latest one).
+FINE_TUNABLE = ("skips",)
+
+
+def check_same_config(path: str | Path, saved: dict, expected: dict, may_differ: tuple[str, ...] = ()) -> None:
+    """Refuse weights made for another architecture, naming the fields that differ (other than
+    ``may_differ``). A field the checkpoint lacks (added to VPGOConfig since) counts as its
+    default: the old behaviour."""
     saved = {**{f.name: f.default for f in fields(VPGOConfig)}, **saved}
     saved = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
     expected = {k: tuple(v) if isinstance(v, list) else v for k, v in expected.items()}
     differ = [f"{k}: checkpoint {saved.get(k)!r} vs run {expected.get(k)!r}"
-              for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k)]
+              for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k) and k not in may_differ]
     if differ:
         raise CheckpointError(f"{path}: made for another model config ({'; '.join(differ)})")
 

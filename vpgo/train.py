@@ -39,7 +39,7 @@ from tqdm import tqdm
 from collect.dataset import EpisodeDataset
 from collect.lerobot import LeRobotKeys
 from collect.files import atomic_write
-from vpgo.checkpoint import check_same_config, load_checkpoint, save_checkpoint
+from vpgo.checkpoint import FINE_TUNABLE, check_same_config, load_checkpoint, save_checkpoint
 from vpgo.device import resolve_device
 from vpgo.metrics import masked_psnr, psnr
 from vpgo.model import CONFIGS, VPGO, VPGOConfig
@@ -273,7 +273,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
         torch.set_rng_state(saved["rng"][rank % len(saved["rng"])])
     elif cfg.init:
         saved = load_checkpoint(cfg.init, device)
-        check_same_config(cfg.init, saved["model_config"], asdict(model_cfg))
+        check_same_config(cfg.init, saved["model_config"], asdict(model_cfg), may_differ=FINE_TUNABLE)
         model.load_state_dict(saved["model"])
     return state
 
