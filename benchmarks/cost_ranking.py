@@ -10,6 +10,11 @@ the Spearman correlation between predicted cost and the real moved-object error,
 often the candidate it ranks first succeeds. Two references bound the model's part: the
 same costs on the *real* final frames (a perfect model's ranking) and the best candidate
 (any success among them). A resumed probe reads its finished tasks from OUT/candidates.jsonl.
+
+``--vary`` says which part of the action the candidates differ in: ``both`` (the planner's
+first iteration), ``grasp`` (every target is the central one), or ``target``: the central
+grasp is executed up to the end of its lift, and the candidates are drop targets predicted
+from the frames observed there (what ``--replan-after lift`` asks of the model).
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from benchmarks.machine import invocation, machine as describe_machine
 from benchmarks.visual_mpc import goals
 from collect.files import recorded_path
 from collect.grasp_sampler import heap_points
-from collect.hierarchy import elementary_movements
+from collect.hierarchy import SemanticAction, SemanticActionType, elementary_movements, perform
 from planner.cost import COSTS, goal_cost
 from planner.goals import judge, read_goal_image, run_semantic_action, start_episode
 from planner.mpc import MPCConfig, VisualMPC
@@ -37,9 +42,33 @@ from planner.semantic import SemanticPlanner, movement_batch
 from sim.env import PandaHeapEnv
 
 
+VARY_MEANING = {"both": "grasp point and target, from the start (the planner's first iteration)",
+                "grasp": "grasp point only, every target the central one, from the start",
+                "target": "target only, after the central grasp's lift (executed)"}
+VARY = tuple(VARY_MEANING)
+
+
+def execute_until(env: PandaHeapEnv, seed: int, action: SemanticAction, element: str) -> tuple[list, list]:
+    """Reset to ``seed``, take the still start and ``action`` up to the end of ``element``:
+    (frames, actions) observed so far."""
+    frames, actions = start_episode(env, seed)
+    names = action.kind.element_names
+    done = names[: names.index(element) + 1]
+    movements = [m for m in elementary_movements(env, action) if m.element in done]
+
+    def act(movement) -> None:
+        frames.append(env.step(movement.action).observation["rgb"])
+        actions.append(movement.action.copy())
+
+    perform(env, movements, act)
+    return frames, actions
+
+
 def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates: int, samples: int,
-               temperature: float = 1.0) -> list[dict]:
+               temperature: float = 1.0, vary: str = "both") -> list[dict]:
     """One row per candidate: its parameters, predicted costs per kind, real costs and verdict."""
+    if vary not in VARY:
+        raise ValueError(f"--vary must be one of {VARY}, got {vary!r}")
     image = read_goal_image(goal_path, env.config.image_size)
     cfg = MPCConfig(samples=samples, temperature=temperature)
     cfg = replace(cfg, semantic=replace(cfg.semantic, candidates=candidates))
@@ -50,15 +79,27 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates
     points = heap_points(env, planner.sampler)
     proposals = planner.read_goal(env, points, frames[-1])
     thetas = planner.first_thetas(env, points, proposals, rng)
+    if vary == "grasp":
+        thetas[:, 2:4] = thetas[0, 2:4]
     semantic = [planner.candidate(env, points, theta) for theta in thetas]
-    movements = [elementary_movements(env, a) for a in semantic]
+    rest, start = semantic[0].kind, lambda: start_episode(env, goal["seed"])  # noqa: E731
+    if vary == "target":
+        central, names = semantic[0], semantic[0].kind.element_names
+        frames, actions = execute_until(env, goal["seed"], central, "lift")
+        points = heap_points(env, planner.sampler)
+        thetas = planner.draw_targets(env, planner.read_goal(env, points, frames[-1]), candidates, rng)
+        thetas[0] = central.target_point[:2]
+        semantic = [replace(central, target_point=planner.target(env, theta)) for theta in thetas]
+        rest = SemanticActionType(central.kind.name, central.kind.elements[names.index("lift") + 1:])
+        start = lambda: execute_until(env, goal["seed"], central, "lift")  # noqa: E731
+    movements = [elementary_movements(env, replace(a, kind=rest)) for a in semantic]
     predicted = mpc.imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch(movements))
     encoder = model.encoder
     predicted_costs = {kind: goal_cost(predicted, mpc.goal, kind, cfg.final_weight, encoder).numpy() for kind in COSTS}
     rows = []
     for i, action in enumerate(semantic):
-        start_episode(env, goal["seed"])
-        real = run_semantic_action(env, action)
+        start()
+        real = run_semantic_action(env, replace(action, kind=rest))
         verdict = judge(env, goal)
         video = torch.from_numpy(np.stack(real)).permute(0, 3, 1, 2).float()[None, None] / 255
         rows.append({"seed": goal["seed"], "candidate": i, "theta": thetas[i].tolist(),
@@ -102,6 +143,8 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=1, help="model samples per candidate")
     parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
+    parser.add_argument("--vary", choices=VARY, default="both",
+                        help="what the candidates differ in: both, grasp (central target), target (after the lift)")
     args = parser.parse_args()
 
     out = Path(args.out)
@@ -115,13 +158,15 @@ def main() -> None:
     done = {r["seed"] for r in rows}
     with open(path, "a") as log:
         for seed in tqdm([s for s in seeds if s not in done], desc="ranking probe", unit="task"):
-            for row in probe_task(env, model, *tasks[seed], args.candidates, args.samples, args.temperature):
+            for row in probe_task(env, model, *tasks[seed], args.candidates, args.samples, args.temperature,
+                                  args.vary):
                 rows.append(row)
                 log.write(json.dumps(row) + "\n")
             log.flush()
     env.close()
     text = (f"Ranking probe, model `{recorded_path(checkpoint)}`, {describe_machine()}. "
-            f"Command: `{invocation()}`\n\n{summarise([r for r in rows if r['seed'] in seeds])}")
+            f"Command: `{invocation()}`\n\nCandidates vary in: {VARY_MEANING[args.vary]}.\n\n"
+            f"{summarise([r for r in rows if r['seed'] in seeds])}")
     print(text)
     (out / "summary.md").write_text(text + "\n")
 

@@ -40,7 +40,7 @@ class Element:
 
     The waypoint is the action's ``anchor`` point ("grasp" or "target") at ``height``:
     "at" the point itself or "above" it by the approach height; anchor "start" is the
-    pose (with its yaw) the action started from. ``gripper`` is held during the motion
+    pose (with its yaw) the whole action starts from: the episode's start pose. ``gripper`` is held during the motion
     and ``dwell_gripper`` (default: the same) during the dwell. ``until_rest``: the
     executor extends the dwell while the heap still moves.
     """
@@ -136,16 +136,18 @@ def _gripper_value(mode: str, opening: float, max_opening: float) -> float:
 
 def decompose(action: SemanticAction, start: np.ndarray, low: np.ndarray, high: np.ndarray,
               max_translation: float, max_rotation: float, max_opening: float,
-              semantic_index: int = 0) -> tuple[list[Movement], np.ndarray]:
+              semantic_index: int = 0, home: np.ndarray | None = None) -> tuple[list[Movement], np.ndarray]:
     """Elementary movements of ``action`` from the commanded pose ``start`` (x, y, z, yaw).
 
-    Waypoints are clipped to the workspace [low, high]. An element takes more than
-    its nominal ``movements`` when the per-step bounds need it. Returns the movements
-    and the commanded pose they end at.
+    Waypoints are clipped to the workspace [low, high]; the anchor "start" is ``home``
+    (default: ``start``), which differs from ``start`` when ``action`` holds only the
+    elements after some already executed. An element takes more than its nominal
+    ``movements`` when the per-step bounds need it. Returns the movements and the
+    commanded pose they end at.
     """
     start = np.asarray(start, dtype=float)
     anchors = {"grasp": (*action.grasp_point, action.yaw), "target": (*action.target_point, action.yaw),
-               "start": start}
+               "start": start if home is None else np.asarray(home, dtype=float)}
     pose = start.copy()
     movements: list[Movement] = []
     for index, element in enumerate(action.kind.elements):
@@ -168,10 +170,12 @@ def decompose(action: SemanticAction, start: np.ndarray, low: np.ndarray, high: 
 
 
 def elementary_movements(env: PandaHeapEnv, action: SemanticAction, semantic_index: int = 0) -> list[Movement]:
-    """The elementary movements of ``action`` from the environment's commanded pose."""
+    """The elementary movements of ``action`` from the environment's commanded pose; its
+    retreat goes back to the episode's start pose (also when ``action`` is the rest of one
+    interrupted part-way)."""
     cfg = env.config
     movements, _ = decompose(action, env.target, env.workspace_low, env.workspace_high, cfg.max_translation,
-                             cfg.max_rotation, 2 * env.finger_travel, semantic_index)
+                             cfg.max_rotation, 2 * env.finger_travel, semantic_index, env.start_pose)
     return movements
 
 

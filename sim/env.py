@@ -202,6 +202,11 @@ class PandaHeapEnv(dm_env.Environment):
         return load_params().finger_travel
 
     @property
+    def start_pose(self) -> np.ndarray:
+        """Commanded TCP pose (x, y, z, yaw) at every episode's start, where actions retreat to."""
+        return self._start_pose.copy()
+
+    @property
     def target(self) -> np.ndarray:
         """Commanded TCP pose (x, y, z, yaw) after workspace clipping."""
         return self._target.copy()

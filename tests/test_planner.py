@@ -336,3 +336,19 @@ def test_the_ranking_probe_scores_each_cost_by_the_candidate_it_ranks_first():
     assert "Any candidate succeeds on 2 tasks; the central proposal (the no-model baseline's choice) on 2." in lines[0]
     assert "| l2 | predicted frames | -1.00 | 0/2 | 20.0 |" in lines
     assert "| l2 | real frames | +1.00 | 2/2 | 1.0 |" in lines
+
+
+def test_the_ranking_probe_varies_only_the_part_it_names(goal_task, tiny_checkpoint):
+    from benchmarks.cost_ranking import probe_task
+    from vpgo.checkpoint import model_from_checkpoint
+
+    env = PandaHeapEnv()
+    model = model_from_checkpoint(tiny_checkpoint).eval()
+    grasps = probe_task(env, model, *goal_task, candidates=3, samples=1, vary="grasp")
+    assert len({tuple(r["theta"][2:4]) for r in grasps}) == 1 and len({tuple(r["theta"][:2]) for r in grasps}) > 1
+    targets = probe_task(env, model, *goal_task, candidates=3, samples=1, vary="target")
+    assert len({tuple(r["theta"]) for r in targets}) == 3
+    # Candidate 0 of both is the central action: executed up to its lift and then the rest,
+    # it lands where it lands executed whole.
+    assert targets[0]["moved_object_error"] == pytest.approx(grasps[0]["moved_object_error"], abs=0.005)
+    env.close()
