@@ -48,7 +48,10 @@ class MPCConfig:
     cost: str = "l2"
     final_weight: float = 1.0  # the goal shows the end state: score the last predicted frame
     samples: int = 1  # model samples per candidate
-    temperature: float = 1.0  # latent prior's; 0 predicts its mean
+    # Latent prior's: 0 predicts its mean, one deterministic future per candidate. It ranked
+    # candidates better than one prior sample (Spearman +0.33 vs +0.28 on benchmarks.cost_ranking's)
+    # and reached 11/20 against 10/20 in closed loop (docs/results/visual_mpc/).
+    temperature: float = 0.0
     precision: str = "bf16"  # of the model's predictions (see planner.predictor.Imagination)
     # Initial action spread (dx, dy, dz m; dyaw rad; gripper): Visual Foresight's, scaled to
     # this environment's 3 cm / 0.2 rad step bounds.
