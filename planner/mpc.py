@@ -50,7 +50,7 @@ class MPCConfig:
     samples: int = 1  # model samples per candidate
     # Latent prior's: 0 predicts its mean, one deterministic future per candidate. It ranked
     # candidates better than one prior sample (Spearman +0.33 vs +0.28 on benchmarks.cost_ranking's)
-    # and reached 11/20 against 10/20 in closed loop (docs/results/visual_mpc/).
+    # and reached 12/20 against 10/20 in closed loop (docs/results/visual_mpc/).
     temperature: float = 0.0
     precision: str = "bf16"  # of the model's predictions (see planner.predictor.Imagination)
     # Initial action spread (dx, dy, dz m; dyaw rad; gripper): Visual Foresight's, scaled to
