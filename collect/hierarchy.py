@@ -40,8 +40,9 @@ class Element:
 
     The waypoint is the action's ``anchor`` point ("grasp" or "target") at ``height``:
     "at" the point itself or "above" it by the approach height; anchor "start" is the
-    pose (with its yaw) the whole action starts from: the episode's start pose. ``gripper`` is held during the motion
-    and ``dwell_gripper`` (default: the same) during the dwell. ``until_rest``: the
+    pose (with its yaw) the whole action starts from: the episode's start pose.
+    ``gripper`` is held during the motion and ``dwell_gripper`` (default: the same)
+    during the dwell. ``until_rest``: the
     executor extends the dwell while the heap still moves.
     """
 
