@@ -103,6 +103,8 @@ def train_main(argv: list[str] | None = None) -> None:
                       help="steps over which --own-frames rises from 0")
     long.add_argument("--change-weight", type=float, default=default["change_weight"],
                       help="extra L1 weight of pixels that differ from the last context frame")
+    long.add_argument("--object-weight", type=float, default=default["object_weight"],
+                      help="extra L1 weight of the moving objects' pixels (episodes with segmentation)")
     long.add_argument("--free-bits", type=float, default=default["free_bits"],
                       help="nats per frame below which the KL is not pushed down")
     long.add_argument("--action-offsets", action="store_true",
@@ -113,8 +115,9 @@ def train_main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if not 0 <= args.own_frames <= 1:
         parser.error(f"--own-frames must be a probability in [0, 1], got {args.own_frames}")
-    if min(args.curriculum, args.own_frames_ramp, args.change_weight, args.free_bits) < 0 or args.val_samples < 1:
-        parser.error("--curriculum, --own-frames-ramp, --change-weight and --free-bits must be >= 0, "
+    if min(args.curriculum, args.own_frames_ramp, args.change_weight, args.object_weight, args.free_bits) < 0 \
+            or args.val_samples < 1:
+        parser.error("--curriculum, --own-frames-ramp, --change-weight, --object-weight and --free-bits must be >= 0, "
                      "--val-samples >= 1")
     if args.steps < 1 or args.batch_size < 1 or args.context < 1 or args.horizon < 1:
         parser.error("--steps, --batch-size, --context and --horizon must be at least 1")

@@ -15,7 +15,9 @@ many steps; ``own_frames`` (scheduled sampling: after the context, each step fee
 model's own last prediction with this probability, ramped up from 0 over
 ``own_frames_ramp`` steps); ``change_weight`` (pixels where the true frame differs
 from the last context frame weigh 1 + change_weight in the L1, normalised by the mean
-weight); ``free_bits`` (nats per frame: the KL of a step counts at least this much, so
+weight); ``object_weight`` (pixels of the objects that move in the window, from the
+episodes' segmentation, weigh that much more again: the carried object covers 0.5-1.9 %
+of a frame, the arm ten times more); ``free_bits`` (nats per frame: the KL of a step counts at least this much, so
 the latent is not pushed to carry nothing); the model's ``skips``.
 """
 
@@ -80,6 +82,7 @@ class TrainConfig:
     own_frames: float = 0.0  # scheduled sampling: probability of feeding the model's own prediction
     own_frames_ramp: int = 0  # steps over which that probability rises from 0
     change_weight: float = 0.0  # extra L1 weight of pixels that differ from the last context frame
+    object_weight: float = 0.0  # extra L1 weight of the moving objects' pixels (needs segmented episodes)
     free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
     val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
@@ -153,12 +156,13 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     target = images[:, 1:]
     error = (out["frames"].float() - target).abs()
     plain = error.mean()
+    weight = torch.ones_like(error[:, :, :1])
     if cfg.change_weight:
         changed = (target - images[:, cfg.context - 1: cfg.context]).abs().amax(2, keepdim=True) > CHANGED
-        weight = 1.0 + cfg.change_weight * changed.float()
-        reconstruction = (error * weight).mean() / weight.mean()
-    else:
-        reconstruction = plain
+        weight = weight + cfg.change_weight * changed.float()
+    if cfg.object_weight:
+        weight = weight + cfg.object_weight * batch["object_mask"][:, 1:length, None].to(weight.dtype)
+    reconstruction = (error * weight).mean() / weight.mean()
     kl_per_frame = out["kl"].float().mean(0)  # (T - 1,) nats, batch mean
     kl = kl_per_frame.mean() / target[0, 0].numel()
     penalised = kl_per_frame.clamp(min=cfg.free_bits).mean() / target[0, 0].numel()
@@ -246,7 +250,8 @@ def setup(cfg: TrainConfig) -> TrainingState:
     model_cfg = cfg.model_config()
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
-                               cache=cfg.cache, starts=cfg.windows, lerobot=cfg.lerobot)
+                               cache=cfg.cache, object_masks=cfg.object_weight > 0, starts=cfg.windows,
+                               lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
                              object_masks=True, starts=cfg.windows, lerobot=cfg.lerobot)
     if len(train_set) < cfg.batch_size * world:
