@@ -28,6 +28,10 @@ class SamplerConfig:
     opening_margin: float = 0.025  # finger opening beyond the patch width (m)
     drop_zone: tuple[float, float, float, float] | None = None  # x0, x1, y0, y1 (m); None: the box
     drop_height: float = 0.06  # target point above the box floor (m)
+    target_clearance: float = 0.0  # a target at least this far (m, horizontally) from every heap point; 0: anywhere
+
+
+TARGET_DRAWS = 64  # tries at a target on free floor before taking the freest one
 
 
 def heap_points(env: PandaHeapEnv, cfg: SamplerConfig) -> np.ndarray:
@@ -41,15 +45,29 @@ def heap_points(env: PandaHeapEnv, cfg: SamplerConfig) -> np.ndarray:
     return points[inside & in_box]
 
 
-def sample_target(env: PandaHeapEnv, rng: np.random.Generator, cfg: SamplerConfig) -> np.ndarray:
-    """A drop point in the drop zone (default: anywhere in the box) at ``drop_height``."""
+def sample_target(env: PandaHeapEnv, rng: np.random.Generator, cfg: SamplerConfig,
+                  points: np.ndarray | None = None) -> np.ndarray:
+    """A drop point in the drop zone (default: anywhere in the box) at ``drop_height``. With
+    ``cfg.target_clearance``, on free floor: the first of up to ``TARGET_DRAWS`` draws that
+    far (xy) from every heap point in ``points`` (N, 3), else the draw farthest from them."""
     scene = env.config.scene
     if cfg.drop_zone is None:
         low, high = env.workspace_low[:2], env.workspace_high[:2]
     else:
         x0, x1, y0, y1 = cfg.drop_zone
         low, high = np.array([x0, y0]), np.array([x1, y1])
-    return np.array([*rng.uniform(low, high), scene.floor_z + cfg.drop_height])
+    if not cfg.target_clearance or points is None or len(points) == 0:
+        return np.array([*rng.uniform(low, high), scene.floor_z + cfg.drop_height])
+    best, best_gap = None, -1.0
+    for _ in range(TARGET_DRAWS):
+        xy = rng.uniform(low, high)
+        gap = float(np.min(np.linalg.norm(points[:, :2] - xy, axis=1)))
+        if gap >= cfg.target_clearance:
+            best = xy
+            break
+        if gap > best_gap:
+            best, best_gap = xy, gap
+    return np.array([*best, scene.floor_z + cfg.drop_height])
 
 
 def grasp_at(env: PandaHeapEnv, points: np.ndarray, surface: np.ndarray, target: np.ndarray,
@@ -82,7 +100,7 @@ def sample_grasp(env: PandaHeapEnv, rng: np.random.Generator, cfg: SamplerConfig
         return None
     surface = points[int(rng.integers(len(points)))]
     fallback = float(rng.uniform(-np.pi / 2, np.pi / 2)) if len(_patch(points, surface, cfg)) < 3 else 0.0
-    return grasp_at(env, points, surface, sample_target(env, rng, cfg), cfg, kind, fallback)
+    return grasp_at(env, points, surface, sample_target(env, rng, cfg, points), cfg, kind, fallback)
 
 
 def object_at(env: PandaHeapEnv, point: np.ndarray) -> str | None:

@@ -5,7 +5,9 @@ Every run, planned or scripted, starts with :func:`start_episode`: the reset hea
 the still step(s) that collected episodes start with, so the model has its two context
 frames and the scripted goal is reachable exactly from where the planner starts. The
 goal image and positions are taken after the scripted action's retreat and rest: the
-arm is back at its start pose and the heap is still.
+arm is back at its start pose and the heap is still. A goal's target is on free box
+floor (``GOAL_SAMPLER``), where a grasp near the scripted one lands its object near the
+scripted place.
 """
 
 from __future__ import annotations
@@ -25,6 +27,10 @@ from sim.media import write_png
 SUCCESS_RADIUS = 0.04  # m
 MIN_DISPLACEMENT = 0.08  # a goal moves its object at least this far (m), twice the success radius
 PERTURBATION = 0.01  # m: how far the oracle-perturbed baseline moves the scripted grasp point and target
+# Goals put their object on free box floor: dropped onto the heap it rolls off or pushes its
+# neighbours, so a grasp 1 cm off the script lands it elsewhere (oracle-perturbed 11/20 on
+# seeds 1000-1019 with targets anywhere, 16/20 with 5 cm of clearance).
+GOAL_SAMPLER = SamplerConfig(target_clearance=0.05)
 
 
 class GoalError(ValueError):
@@ -71,7 +77,7 @@ def perturbed_action(action: SemanticAction, seed: int, distance: float = PERTUR
 
 
 def make_goal(env: PandaHeapEnv, seed: int, out: str | Path, attempts: int = 10,
-              sampler: SamplerConfig = SamplerConfig()) -> dict:
+              sampler: SamplerConfig = GOAL_SAMPLER) -> dict:
     """Script grasp-and-move actions from ``seed``'s scene until one carries an object at least
     ``MIN_DISPLACEMENT``; write its last frame to ``out`` (PNG) and ``goal.json`` beside it."""
     rng = np.random.default_rng(seed)

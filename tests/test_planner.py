@@ -13,7 +13,7 @@ from collect.episode import ELEMENT_VOCABULARY
 from collect.hierarchy import GRASP_AND_MOVE, MAX_REST_EXTENSION, SemanticAction
 from planner.cost import goal_cost
 from collect.grasp_sampler import SamplerConfig, heap_points, object_at
-from planner.goals import (PERTURBATION, GoalError, judge, make_goal, perturbed_action, read_goal_image,
+from planner.goals import (GOAL_SAMPLER, PERTURBATION, GoalError, judge, make_goal, perturbed_action, read_goal_image,
                            run_semantic_action, start_episode)
 from planner.mpc import MPCConfig, VisualMPC
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem, colored_noise
@@ -135,7 +135,10 @@ def test_the_scripted_goal_succeeds_and_doing_nothing_does_not(goal_task):
     env = PandaHeapEnv()
     start_episode(env, goal["seed"])
     assert not judge(env, goal)["success"]
-    run_semantic_action(env, SemanticAction.from_json(goal["action"]))
+    action = SemanticAction.from_json(goal["action"])
+    gaps = np.linalg.norm(heap_points(env, SamplerConfig())[:, :2] - action.target_point[:2], axis=1)
+    assert gaps.min() >= GOAL_SAMPLER.target_clearance > 0  # dropped on free floor, not onto the heap
+    run_semantic_action(env, action)
     verdict = judge(env, goal)
     assert verdict["success"] and verdict["moved_object_error"] < 0.01
     env.close()
