@@ -74,7 +74,7 @@ def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConf
             action = perturbed_action(action, goal["seed"], parts=(part,) if part else PERTURBED_PARTS)
         start_episode(env, goal["seed"])
         frames = run_semantic_action(env, action)
-        plan_seconds, rollouts, steps = [], [], len(frames)
+        plan_seconds, rollouts, steps, after_actions = [], [], len(frames), []
     else:
         image = read_goal_image(goal_path, env.config.image_size)
         trajectory = VisualMPC(env, model, image, cfg, observe=lambda: judge(env, goal)).run(goal["seed"])

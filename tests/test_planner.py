@@ -270,6 +270,15 @@ def test_the_oracle_perturbed_action_moves_grasp_and_target_by_the_same_seeded_c
         perturbed_action(action, 7, parts=("yaw",))
 
 
+def test_the_benchmark_oracle_row_reaches_its_goal(goal_task):
+    from benchmarks.visual_mpc import run_task
+
+    env = PandaHeapEnv()
+    row = run_task(env, None, "oracle", *goal_task, MPCConfig())
+    env.close()
+    assert row["success"] and row["moved_object_error"] < 0.01 and row["after_actions"] == []
+
+
 def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
     path, goal = goal_task
     scripted = SemanticAction.from_json(goal["action"])
