@@ -54,6 +54,7 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
     experiment("a5_finetuning")
     table = (tmp_path / "a5_finetuning.md").read_text()
     assert "PSNR (dB) from scratch | PSNR (dB) fine-tuned" in table
+    assert "object PSNR (dB) from scratch | object PSNR (dB) fine-tuned" in table
     assert "python -m scripts.experiments.a5_finetuning" in table
     assert all(f"| {stage} | " in table for stage in ("approaching", "grasping", "moving", "average", "final goal"))
     assert (tmp_path / "predictions_scratch.png").is_file() and (tmp_path / "predictions_finetune.png").is_file()
@@ -61,6 +62,7 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
     # A4 in the same folder reuses A5's from-scratch model and its evaluation: nothing runs again.
     log = experiment("a4_phases")
     assert "train-vpgo" not in log and "evaluate-vpgo" not in log and "| final goal |" in log
+    assert "object PSNR (dB) best" in log
     assert (tmp_path / "a4_phases.md").is_file()
 
 

@@ -75,13 +75,14 @@ def evaluate(args, name: str, checkpoint: Path, data_dir: str, extra: list[str] 
 
 
 def table(rows: dict[str, dict]) -> str:
-    """The paper's A1-A3 layout: one row per variant, best / average of N per metric, FVD."""
-    lines = ["| variant | PSNR best | PSNR average | SSIM best | SSIM average | LPIPS best | LPIPS average | FVD |",
-             "|---|---|---|---|---|---|---|---|"]
+    """The paper's A1-A3 layout: one row per variant, best / average of N per metric (and object
+    PSNR, inside the moving objects' masks), FVD."""
+    lines = ["| variant | PSNR best | PSNR average | SSIM best | SSIM average | object PSNR best | object PSNR average "
+             "| LPIPS best | LPIPS average | FVD |", "|---" * 10 + "|"]
     for name, metrics in rows.items():
         model = metrics["results"]["model"]
         cells = []
-        for metric in ("psnr", "ssim", "lpips"):
+        for metric in ("psnr", "ssim", "object_psnr", "lpips"):
             entry = model.get(metric)
             cells += [cell(entry and entry["best"], metric), cell(entry and entry["average"], metric)]
         cells.append(cell(model.get("fvd"), "fvd"))
