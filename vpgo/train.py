@@ -17,8 +17,9 @@ model's own last prediction with this probability, ramped up from 0 over
 from the last context frame weigh 1 + change_weight in the L1, normalised by the mean
 weight); ``object_weight`` (pixels of the objects that move in the window, from the
 episodes' segmentation, weigh that much more again: the carried object covers 0.5-1.9 %
-of a frame, the arm ten times more); ``free_bits`` (nats per frame: the KL of a step counts at least this much, so
-the latent is not pushed to carry nothing); the model's ``skips``.
+of a frame, the arm ten times more); ``free_bits`` (nats per frame: the KL of a step
+counts at least this much, so the latent is not pushed to carry nothing); the model's
+``skips``.
 """
 
 from __future__ import annotations
