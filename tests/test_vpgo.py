@@ -238,6 +238,47 @@ def test_fine_tuning_may_change_the_decoder_skips_but_not_the_architecture(tmp_p
         check_same_config(path, config, asdict(replace(CONFIGS["tiny"], width=0.5)), may_differ=FINE_TUNABLE)
 
 
+def test_warp_moves_image_content_by_the_flow():
+    from vpgo.model import warp
+
+    image = torch.zeros(1, 3, 6, 8)
+    image[:, :, 2, 3] = 1.0
+    flow = torch.zeros(1, 2, 6, 8)
+    flow[:, 0], flow[:, 1] = -2.0, 1.0  # each pixel samples 2 to its left and 1 below: content moves right, up
+    moved = warp(image, flow)
+    assert moved[0, 0, 1, 5] == 1.0 and moved.sum() == 3.0
+    assert torch.equal(warp(image, torch.zeros_like(flow)), image)
+
+
+def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tiny_checkpoint):
+    from vpgo.checkpoint import load_checkpoint, load_fine_tuned
+    from vpgo.model import TRANSPORT_MASK_BIAS
+    from vpgo.train import train
+
+    plain = model_from_checkpoint(tiny_checkpoint).eval()
+    transport = VPGO(replace(plain.cfg, transport=True)).eval()
+    load_fine_tuned(tiny_checkpoint, transport, load_checkpoint(tiny_checkpoint)["model"])
+    images, actions, _, _ = batch(2, 6)
+    torch.manual_seed(0)
+    before = plain.predict(images[:, :2], actions, temperature=0)
+    torch.manual_seed(0)
+    after = transport.predict(images[:, :2], actions, temperature=0)
+    # At first only the mask's bias blends in the fed-in frame (no flow): nearly the same predictions.
+    assert 0 < (after - before).abs().max() <= torch.sigmoid(torch.tensor(TRANSPORT_MASK_BIAS)) + 1e-6
+    with pytest.raises(CheckpointError, match="missing"):
+        load_fine_tuned(tiny_checkpoint, transport, {k: v for k, v in plain.state_dict().items()
+                                                     if not k.startswith("encoder.")})
+    from vpgo.checkpoint import save_checkpoint
+
+    cfg = run_config(episode_dir, tmp_path, steps=2, precision="bf16")
+    untrained = VPGO(cfg.model_config())  # the run's own config (its label vocabulary), without transport
+    init = save_checkpoint(tmp_path / "plain.pt", {"model": untrained.state_dict(),
+                                                   "model_config": asdict(untrained.cfg)})
+    train(replace(cfg, transport=True, init=str(init)))
+    trained = load_checkpoint(tmp_path / "final.pt")
+    assert trained["model_config"]["transport"] and trained["model"]["decoder.transport.weight"].abs().sum() > 0
+
+
 def test_two_process_gloo_ddp(episode_dir, tmp_path):
     script = Path(sys.executable).with_name("train-vpgo")
     assert script.exists(), "the package is not installed: pip install -e ."

@@ -60,9 +60,19 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
     return model
 
 
-# Config fields that change what the weights are applied to, not their shapes or meaning:
-# fine-tuning may change them (decoder skips from the last context frame or the latest one).
-FINE_TUNABLE = ("skips",)
+# Config fields that fine-tuning may change: what the weights are applied to (decoder skips
+# from the last context frame or the latest one), or a head added that starts neutral (transport).
+FINE_TUNABLE = ("skips", "transport")
+# Weights a fine-tuned model may have that its initial checkpoint lacks: they keep their initialisation.
+ADDED_BY_FINE_TUNING = ("decoder.transport.",)
+
+
+def load_fine_tuned(path: str | Path, model: VPGO, weights: dict) -> None:
+    """``weights`` (from ``path``) into ``model``; only the heads of ``ADDED_BY_FINE_TUNING`` may be missing."""
+    missing, unexpected = model.load_state_dict(weights, strict=False)
+    missing = [k for k in missing if not k.startswith(ADDED_BY_FINE_TUNING)]
+    if missing or unexpected:
+        raise CheckpointError(f"{path}: weights do not fit the model (missing {missing}, unexpected {unexpected})")
 
 
 def check_same_config(path: str | Path, saved: dict, expected: dict, may_differ: tuple[str, ...] = ()) -> None:

@@ -107,6 +107,8 @@ def train_main(argv: list[str] | None = None) -> None:
                       help="extra L1 weight of the moving objects' pixels (episodes with segmentation)")
     long.add_argument("--free-bits", type=float, default=default["free_bits"],
                       help="nats per frame below which the KL is not pushed down")
+    long.add_argument("--transport", action="store_true",
+                      help="pixel transport: blend each frame with the fed-in frame warped by a predicted flow")
     long.add_argument("--action-offsets", action="store_true",
                       help="also condition on the actions' running sum: where the arm was sent")
     long.add_argument("--val-samples", type=int, default=default["val_samples"],

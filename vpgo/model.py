@@ -6,7 +6,10 @@ a_{t-1} (one dense layer reshaped to 3x4), the latent z_t and optionally the rob
 state, the semantic element label and the actions' running sum (``action_offsets``),
 and the decoder (mirroring the encoder, with
 skip connections from the last context frame, or with ``skips="latest"`` from the
-frame fed in, predicted ones included) outputs x_t through a sigmoid.
+frame fed in, predicted ones included) outputs x_t through a sigmoid. With
+``transport``, x_t is composited: a per-pixel mask blends that generated image with
+the frame fed in warped by a predicted flow (Finn et al.'s pixel transport), so that
+what the gripper carries can move with it instead of being drawn from the 3x4 code.
 
 z_t is spatial: (z_channels, 3, 4). The posterior q(z_t | x_{0:t}) is a ConvLSTM over
 the encodings of x_t and a_{t-1}; the learned prior p(z_t | x_{0:t-1}) a ConvLSTM
@@ -30,6 +33,10 @@ ENCODERS = {
 }
 VGG_CHANNELS = (64, 128, 256, 512)
 SKIPS = ("last_context", "latest")
+TRANSPORT_PIXELS = 8.0  # the flow's bound per step (pixels at 48x64): the gripper moves 2-5
+# The mask's bias at initialisation: the blend starts at 2 % transported, 98 % generated,
+# so weights trained without transport fine-tune from nearly their own predictions.
+TRANSPORT_MASK_BIAS = -4.0
 # The running sum of (dx, dy, dz, dyaw) is divided by this before encoding (m, m, m, rad):
 # about the workspace's half-width and a quarter turn.
 OFFSET_SCALE = (0.1, 0.1, 0.1, 1.5)
@@ -62,6 +69,7 @@ class VPGOConfig:
     # Decoder skips from the last context frame (SVG's; the static scene is easy to copy) or
     # from the latest frame fed in (in rollouts the model's own prediction).
     skips: str = "last_context"
+    transport: bool = False  # composite each frame with the fed-in frame warped by a predicted flow
 
     def __post_init__(self):
         if self.skips not in SKIPS:
@@ -127,14 +135,37 @@ class Decoder(nn.Module):
             cin = cout
         self.blocks = nn.ModuleList(blocks)
         self.out = nn.Conv2d(cin, 3, 3, padding=1)
+        self.transport = None
+        if cfg.transport:  # flow (x, y) and mask logit; zero at first: no motion, mask at its bias
+            self.transport = nn.Conv2d(cin, 3, 3, padding=1)
+            nn.init.zeros_(self.transport.weight)
+            nn.init.zeros_(self.transport.bias)
 
-    def forward(self, h: torch.Tensor, skips: list[torch.Tensor]) -> torch.Tensor:
+    def forward(self, h: torch.Tensor, skips: list[torch.Tensor], fed: torch.Tensor | None = None) -> torch.Tensor:
+        """The frame from predictor features ``h``; with transport, blended with ``fed`` (B, 3, H, W) warped."""
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
         for block, skip in zip(self.blocks, reversed(skips)):
             h = F.interpolate(h, size=skip.shape[-2:], mode="nearest")
             h = block(torch.cat([h, skip], dim=1))
-        return torch.sigmoid(self.out(h))
+        generated = torch.sigmoid(self.out(h))
+        if self.transport is None:
+            return generated
+        head = self.transport(h)
+        mask = torch.sigmoid(head[:, 2:] + TRANSPORT_MASK_BIAS)
+        return mask * warp(fed, TRANSPORT_PIXELS * torch.tanh(head[:, :2])) + (1 - mask) * generated
+
+
+def warp(image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
+    """``image`` (B, C, H, W) sampled bilinearly at each pixel plus ``flow`` (B, 2, H, W; x and y in
+    pixels): the content at (x + fx, y + fy) moves to (x, y). Borders repeat."""
+    b, _, height, width = image.shape
+    ys, xs = torch.meshgrid(torch.arange(height, device=image.device, dtype=flow.dtype),
+                            torch.arange(width, device=image.device, dtype=flow.dtype), indexing="ij")
+    x = (xs + flow[:, 0] + 0.5) / width * 2 - 1  # align_corners=False: pixel centres at (i + 0.5) / size
+    y = (ys + flow[:, 1] + 0.5) / height * 2 - 1
+    return F.grid_sample(image, torch.stack([x, y], -1).to(image.dtype), mode="bilinear",
+                         padding_mode="border", align_corners=False)
 
 
 class ConvLSTMCell(nn.Module):
@@ -202,7 +233,8 @@ class VPGO(nn.Module):
         return (f"VP-GO {c.encoder} x{c.width:g}: {count_parameters(self) / 1e6:.2f}M parameters, "
                 f"rnn {c.rnn_channels}, prior/posterior {c.latent_rnn_channels}, z {c.z_channels}x"
                 f"{c.latent_size[0]}x{c.latent_size[1]}, state {'on' if c.use_state else 'off'}, "
-                f"labels {'on' if c.use_labels else 'off'}, action offsets {'on' if c.action_offsets else 'off'}")
+                f"labels {'on' if c.use_labels else 'off'}, action offsets {'on' if c.action_offsets else 'off'}, "
+                f"transport {'on' if c.transport else 'off'}")
 
     def _map(self, layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
         return layer(x).view(x.shape[0], -1, *self.cfg.latent_size)
@@ -248,12 +280,13 @@ class VPGO(nn.Module):
         frames, kls = [], []
         offsets = self._offsets(actions)
         for step in range(1, t):
-            h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
+            h_prev, fed_skips, fed = encoded[:, step - 1], [s[:, step - 1] for s in skips_all], images[:, step - 1]
             if step > context and own_frames > 0:
                 own = (torch.rand(b, device=images.device) < own_frames).view(b, 1, 1, 1)
                 h_own, skips_own = self.encoder(frames[-1].detach())
                 h_prev = torch.where(own, h_own, h_prev)
                 fed_skips = [torch.where(own, o, s) for o, s in zip(skips_own, fed_skips)]
+                fed = torch.where(own, frames[-1].detach().to(fed.dtype), fed)
             if step <= context or self.cfg.skips == "latest":
                 skips = fed_skips
             conditioning = self._conditioning(actions[:, step - 1], None if states is None else states[:, step - 1],
@@ -263,7 +296,7 @@ class VPGO(nn.Module):
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
-            frames.append(self.decoder(h, skips))
+            frames.append(self.decoder(h, skips, fed))
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
         return {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
@@ -288,7 +321,7 @@ class VPGO(nn.Module):
         encoded = encoded.view(b * samples, c, *encoded.shape[1:])
         skips = [s.view(b * samples, c, *s.shape[1:])[:, -1] for s in skips]
         prior_state, pred_states = None, [None, None]
-        h_prev, outputs = encoded[:, 0], []
+        h_prev, outputs, fed = encoded[:, 0], [], frames[:, -1]
         offsets = self._offsets(actions)
         for step in range(1, c + horizon):
             state = None if states is None else states[:, min(step - 1, c - 1)]
@@ -301,8 +334,9 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
-            frame = self.decoder(h, skips)
+            frame = self.decoder(h, skips, fed)
             outputs.append(frame)
+            fed = frame
             h_prev, latest = self.encoder(frame)
             if self.cfg.skips == "latest":
                 skips = latest

@@ -42,7 +42,7 @@ from tqdm import tqdm
 from collect.dataset import EpisodeDataset
 from collect.lerobot import LeRobotKeys
 from collect.files import atomic_write
-from vpgo.checkpoint import FINE_TUNABLE, check_same_config, load_checkpoint, save_checkpoint
+from vpgo.checkpoint import FINE_TUNABLE, check_same_config, load_checkpoint, load_fine_tuned, save_checkpoint
 from vpgo.device import resolve_device
 from vpgo.metrics import masked_psnr, psnr
 from vpgo.model import CONFIGS, VPGO, VPGOConfig
@@ -78,6 +78,7 @@ class TrainConfig:
     action_offsets: bool = False  # condition on the actions' running sum too (see VPGOConfig)
     encoder: str | None = None  # override the named config's encoder (ablation A2)
     skips: str | None = None  # override the named config's decoder skips: last_context | latest
+    transport: bool = False  # pixel transport (VPGOConfig.transport); may be added when fine-tuning
     windows: str = "any"  # any | action: one window per semantic action
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
     own_frames: float = 0.0  # scheduled sampling: probability of feeding the model's own prediction
@@ -100,6 +101,8 @@ class TrainConfig:
             changes["encoder"] = self.encoder
         if self.skips:
             changes["skips"] = self.skips
+        if self.transport:
+            changes["transport"] = True
         return VPGOConfig(**{**asdict(base), **changes})
 
 
@@ -280,7 +283,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
     elif cfg.init:
         saved = load_checkpoint(cfg.init, device)
         check_same_config(cfg.init, saved["model_config"], asdict(model_cfg), may_differ=FINE_TUNABLE)
-        model.load_state_dict(saved["model"])
+        load_fine_tuned(cfg.init, model, saved["model"])
     return state
 
 
