@@ -280,13 +280,15 @@ class VPGO(nn.Module):
         frames, kls = [], []
         offsets = self._offsets(actions)
         for step in range(1, t):
-            h_prev, fed_skips, fed = encoded[:, step - 1], [s[:, step - 1] for s in skips_all], images[:, step - 1]
+            h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
+            fed = images[:, step - 1] if self.cfg.transport else None  # only transport reads the frame itself
             if step > context and own_frames > 0:
                 own = (torch.rand(b, device=images.device) < own_frames).view(b, 1, 1, 1)
                 h_own, skips_own = self.encoder(frames[-1].detach())
                 h_prev = torch.where(own, h_own, h_prev)
                 fed_skips = [torch.where(own, o, s) for o, s in zip(skips_own, fed_skips)]
-                fed = torch.where(own, frames[-1].detach().to(fed.dtype), fed)
+                if fed is not None:
+                    fed = torch.where(own, frames[-1].detach().to(fed.dtype), fed)
             if step <= context or self.cfg.skips == "latest":
                 skips = fed_skips
             conditioning = self._conditioning(actions[:, step - 1], None if states is None else states[:, step - 1],

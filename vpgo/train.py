@@ -160,13 +160,15 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     target = images[:, 1:]
     error = (out["frames"].float() - target).abs()
     plain = error.mean()
-    weight = torch.ones_like(error[:, :, :1])
-    if cfg.change_weight:
-        changed = (target - images[:, cfg.context - 1: cfg.context]).abs().amax(2, keepdim=True) > CHANGED
-        weight = weight + cfg.change_weight * changed.float()
-    if cfg.object_weight:
-        weight = weight + cfg.object_weight * batch["object_mask"][:, 1:length, None].to(weight.dtype)
-    reconstruction = (error * weight).mean() / weight.mean()
+    reconstruction = plain
+    if cfg.change_weight or cfg.object_weight:
+        weight = torch.ones_like(error[:, :, :1])
+        if cfg.change_weight:
+            changed = (target - images[:, cfg.context - 1: cfg.context]).abs().amax(2, keepdim=True) > CHANGED
+            weight = weight + cfg.change_weight * changed.float()
+        if cfg.object_weight:
+            weight = weight + cfg.object_weight * batch["object_mask"][:, 1:length, None].to(weight.dtype)
+        reconstruction = (error * weight).mean() / weight.mean()
     kl_per_frame = out["kl"].float().mean(0)  # (T - 1,) nats, batch mean
     kl = kl_per_frame.mean() / target[0, 0].numel()
     penalised = kl_per_frame.clamp(min=cfg.free_bits).mean() / target[0, 0].numel()
