@@ -64,9 +64,19 @@ def execute_until(env: PandaHeapEnv, seed: int, action: SemanticAction, element:
     return frames, actions
 
 
+REAL_KEYS = ("success", "moved_object_error", "max_other_error", "real")
+
+
+def read_rows(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
+
+
 def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates: int, samples: int,
-               temperature: float = 1.0, vary: str = "both") -> list[dict]:
-    """One row per candidate: its parameters, predicted costs per kind, real costs and verdict."""
+               temperature: float = 1.0, vary: str = "both", known: dict | None = None) -> list[dict]:
+    """One row per candidate: its parameters, predicted costs per kind, real costs and verdict.
+
+    ``known`` maps (seed, candidate) to an earlier row whose real outcome is reused (its
+    parameters must be the same); other candidates are executed in the simulator."""
     if vary not in VARY:
         raise ValueError(f"--vary must be one of {VARY}, got {vary!r}")
     image = read_goal_image(goal_path, env.config.image_size)
@@ -98,15 +108,22 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates
     predicted_costs = {kind: goal_cost(predicted, mpc.goal, kind, cfg.final_weight, encoder).numpy() for kind in COSTS}
     rows = []
     for i, action in enumerate(semantic):
+        row = {"seed": goal["seed"], "candidate": i, "theta": thetas[i].tolist(),
+               "predicted": {k: float(v[i]) for k, v in predicted_costs.items()}}
+        earlier = (known or {}).get((goal["seed"], i))
+        if earlier is not None:
+            if not np.allclose(earlier["theta"], row["theta"]):
+                raise ValueError(f"--real-from: seed {goal['seed']} candidate {i} has other parameters there "
+                                 f"({earlier['theta']}) than here ({row['theta']}); probe the same tasks and settings")
+            rows.append(row | {k: earlier[k] for k in REAL_KEYS})
+            continue
         start()
         real = run_semantic_action(env, replace(action, kind=rest))
         verdict = judge(env, goal)
         video = torch.from_numpy(np.stack(real)).permute(0, 3, 1, 2).float()[None, None] / 255
-        rows.append({"seed": goal["seed"], "candidate": i, "theta": thetas[i].tolist(),
-                     "success": verdict["success"], "moved_object_error": verdict["moved_object_error"],
-                     "max_other_error": verdict["max_other_error"],
-                     "predicted": {k: float(v[i]) for k, v in predicted_costs.items()},
-                     "real": {k: float(goal_cost(video, mpc.goal, k, cfg.final_weight, encoder)) for k in COSTS}})
+        rows.append(row | {"success": verdict["success"], "moved_object_error": verdict["moved_object_error"],
+                           "max_other_error": verdict["max_other_error"],
+                           "real": {k: float(goal_cost(video, mpc.goal, k, cfg.final_weight, encoder)) for k in COSTS}})
     return rows
 
 
@@ -145,7 +162,12 @@ def main() -> None:
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
     parser.add_argument("--vary", choices=VARY, default="both",
                         help="what the candidates differ in: both, grasp (central target), target (after the lift)")
+    parser.add_argument("--real-from", type=Path, default=None,
+                        help="an earlier probe's candidates.jsonl (same tasks and candidates) whose real outcomes "
+                             "are reused, so only this model's predictions are computed")
     args = parser.parse_args()
+    if args.real_from is not None and not args.real_from.is_file():
+        parser.error(f"--real-from {args.real_from}: no such file; give an earlier probe's candidates.jsonl")
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -154,18 +176,20 @@ def main() -> None:
     seeds = list(range(1000, 1000 + args.tasks))
     tasks = goals(env, out, seeds)
     path = out / "candidates.jsonl"
-    rows = [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
+    rows = read_rows(path)
+    known = {(r["seed"], r["candidate"]): r for r in read_rows(args.real_from)} if args.real_from else None
     done = {r["seed"] for r in rows}
     with open(path, "a") as log:
         for seed in tqdm([s for s in seeds if s not in done], desc="ranking probe", unit="task"):
             for row in probe_task(env, model, *tasks[seed], args.candidates, args.samples, args.temperature,
-                                  args.vary):
+                                  args.vary, known):
                 rows.append(row)
                 log.write(json.dumps(row) + "\n")
             log.flush()
     env.close()
+    reused = f"Real outcomes read from `{args.real_from}`. " if args.real_from else ""
     text = (f"Ranking probe, model `{recorded_path(checkpoint)}`, {describe_machine()}. "
-            f"Command: `{invocation()}`\n\nCandidates vary in: {VARY_MEANING[args.vary]}.\n\n"
+            f"Command: `{invocation()}`\n\n{reused}Candidates vary in: {VARY_MEANING[args.vary]}.\n\n"
             f"{summarise([r for r in rows if r['seed'] in seeds])}")
     print(text)
     (out / "summary.md").write_text(text + "\n")

@@ -363,4 +363,12 @@ def test_the_ranking_probe_varies_only_the_part_it_names(goal_task, tiny_checkpo
     # Candidate 0 of both is the central action: executed up to its lift and then the rest,
     # it lands where it lands executed whole.
     assert targets[0]["moved_object_error"] == pytest.approx(grasps[0]["moved_object_error"], abs=0.005)
+    # --real-from: the same candidates take their real outcomes from the earlier rows, unsimulated.
+    known = {(r["seed"], r["candidate"]): r | {"moved_object_error": 1.0 + i} for i, r in enumerate(grasps)}
+    reused = probe_task(env, model, *goal_task, candidates=3, samples=1, vary="grasp", known=known)
+    assert [r["moved_object_error"] for r in reused] == [1.0, 2.0, 3.0]
+    assert [r["theta"] for r in reused] == [r["theta"] for r in grasps]
+    moved = {key: row | {"theta": [x + 0.01 for x in row["theta"]]} for key, row in known.items()}
+    with pytest.raises(ValueError, match="other parameters"):
+        probe_task(env, model, *goal_task, candidates=3, samples=1, vary="grasp", known=moved)
     env.close()
