@@ -279,6 +279,18 @@ def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tin
     assert trained["model_config"]["transport"] and trained["model"]["decoder.transport.weight"].abs().sum() > 0
 
 
+def test_the_transport_head_learns_at_its_own_rate(episode_dir, tmp_path):
+    from vpgo.train import parameter_groups
+
+    cfg = replace(run_config(episode_dir, tmp_path, steps=1), transport=True, transport_lr_scale=10.0)
+    model = VPGO(cfg.model_config())
+    body, head = parameter_groups(model, cfg)
+    assert head["lr"] == 10 * cfg.lr and "lr" not in body
+    assert {id(p) for p in head["params"]} == {id(p) for p in model.decoder.transport.parameters()}
+    assert len(body["params"]) + len(head["params"]) == len(list(model.parameters()))
+    assert len(parameter_groups(VPGO(replace(cfg, transport=False).model_config()), cfg)) == 1
+
+
 def test_two_process_gloo_ddp(episode_dir, tmp_path):
     script = Path(sys.executable).with_name("train-vpgo")
     assert script.exists(), "the package is not installed: pip install -e ."

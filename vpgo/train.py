@@ -79,6 +79,7 @@ class TrainConfig:
     encoder: str | None = None  # override the named config's encoder (ablation A2)
     skips: str | None = None  # override the named config's decoder skips: last_context | latest
     transport: bool = False  # pixel transport (VPGOConfig.transport); may be added when fine-tuning
+    transport_lr_scale: float = 1.0  # the transport head's learning rate, in units of lr
     windows: str = "any"  # any | action: one window per semantic action
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
     own_frames: float = 0.0  # scheduled sampling: probability of feeding the model's own prediction
@@ -104,6 +105,16 @@ class TrainConfig:
         if self.transport:
             changes["transport"] = True
         return VPGOConfig(**{**asdict(base), **changes})
+
+
+def parameter_groups(model: VPGO, cfg: TrainConfig) -> list[dict]:
+    """Adam's parameter groups: the transport head at ``cfg.transport_lr_scale`` times the
+    rest's rate. Its mask starts almost closed, which scales its gradients by about 0.018;
+    a head added when fine-tuning learns little in a short run at the body's rate."""
+    head, body = [], []
+    for name, parameter in model.named_parameters():
+        (head if name.startswith("decoder.transport.") else body).append(parameter)
+    return [{"params": body}] + ([{"params": head, "lr": cfg.lr * cfg.transport_lr_scale}] if head else [])
 
 
 class TrainingDiverged(RuntimeError):
@@ -265,7 +276,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
     model = VPGO(model_cfg).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    optimizer = torch.optim.Adam(parameter_groups(model, cfg), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(cfg, s))
     scaler = torch.amp.GradScaler(device.type, enabled=cfg.precision == "fp16")
     net = DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None) \
