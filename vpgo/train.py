@@ -111,10 +111,12 @@ def parameter_groups(model: VPGO, cfg: TrainConfig) -> list[dict]:
     """Adam's parameter groups: the transport head at ``cfg.transport_lr_scale`` times the
     rest's rate. Its mask starts almost closed, which scales its gradients by about 0.018;
     a head added when fine-tuning learns little in a short run at the body's rate."""
-    head, body = [], []
-    for name, parameter in model.named_parameters():
-        (head if name.startswith("decoder.transport.") else body).append(parameter)
-    return [{"params": body}] + ([{"params": head, "lr": cfg.lr * cfg.transport_lr_scale}] if head else [])
+    if model.decoder.transport is None:
+        return [{"params": list(model.parameters())}]
+    head = {id(p) for p in model.decoder.transport.parameters()}
+    body = [p for p in model.parameters() if id(p) not in head]
+    return [{"params": body}, {"params": list(model.decoder.transport.parameters()),
+                               "lr": cfg.lr * cfg.transport_lr_scale}]
 
 
 class TrainingDiverged(RuntimeError):
