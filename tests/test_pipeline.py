@@ -1,4 +1,5 @@
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -64,6 +65,12 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
     assert "train-vpgo" not in log and "evaluate-vpgo" not in log and "| final goal |" in log
     assert "object PSNR (dB) best" in log
     assert (tmp_path / "a4_phases.md").is_file()
+    # Evaluations alone (what docs/results/experiments/runs/ keeps) rebuild the table: no model, no random data.
+    for model in tmp_path.glob("*/*.pt"):
+        model.unlink()
+    shutil.rmtree(tmp_path / "data" / "random")
+    log = experiment("a5_finetuning")
+    assert "train-vpgo" not in log and "collect-episodes" not in log and "| final goal |" in log
 
 
 @pytest.mark.slow

@@ -10,5 +10,6 @@ if __name__ == "__main__":
     args = parser(__doc__).parse_args()
     grasp = data(args, "grasp")
     names = {e: BASELINE if e == VPGOConfig.encoder else e for e in ENCODERS}
-    rows = {e: evaluate(args, names[e], train(args, names[e], grasp, ["--encoder", e]), grasp) for e in ENCODERS}
+    rows = {e: evaluate(args, names[e], lambda e=e: train(args, names[e], grasp, ["--encoder", e]), grasp)
+            for e in ENCODERS}
     write(args, "A2: encoder depth", table(rows))

@@ -5,6 +5,6 @@ from scripts.experiments.common import BASELINE, data, evaluate, parser, table, 
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()
     grasp = data(args, "grasp")
-    rows = {"actions": evaluate(args, BASELINE, train(args, BASELINE, grasp), grasp),
-            "actions + state": evaluate(args, "state", train(args, "state", grasp, ["--use-state"]), grasp)}
+    rows = {"actions": evaluate(args, BASELINE, lambda: train(args, BASELINE, grasp), grasp),
+            "actions + state": evaluate(args, "state", lambda: train(args, "state", grasp, ["--use-state"]), grasp)}
     write(args, "A3: contribution of the robot's state", table(rows))

@@ -10,6 +10,6 @@ if __name__ == "__main__":
     args = p.parse_args()
     grasp = data(args, "grasp")
     name = "a4" if args.checkpoint else BASELINE
-    results = evaluate(args, name, args.checkpoint or train(args, BASELINE, grasp), grasp)["results"]
+    results = evaluate(args, name, args.checkpoint or (lambda: train(args, BASELINE, grasp)), grasp)["results"]
     measured = [m for m in ("psnr", "ssim", "object_psnr", "lpips") if m in results["model"]]
     write(args, "A4: VP-GO per semantic-action stage", phase_table(results, measured, "model"))

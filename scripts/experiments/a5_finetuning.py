@@ -9,11 +9,13 @@ from vpgo.report import stage_comparison_table
 
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()
-    grasp, random = data(args, "grasp"), data(args, "random")
-    scratch = train(args, BASELINE, grasp)
-    pretrained = train(args, "pretrain", random)
-    finetuned = train(args, "finetune", grasp, ["--init", str(pretrained)])
-    models = {"from scratch": evaluate(args, BASELINE, scratch, grasp)["results"]["model"],
+    grasp = data(args, "grasp")
+
+    def finetuned():
+        pretrained = train(args, "pretrain", data(args, "random"))
+        return train(args, "finetune", grasp, ["--init", str(pretrained)])
+
+    models = {"from scratch": evaluate(args, BASELINE, lambda: train(args, BASELINE, grasp), grasp)["results"]["model"],
               "fine-tuned": evaluate(args, "finetune", finetuned, grasp)["results"]["model"]}
     for name in (BASELINE, "finetune"):  # the qualitative comparison (the paper's Fig. A5)
         shutil.copy(args.out / name / "evaluation" / "predictions.png", args.out / f"predictions_{name}.png")

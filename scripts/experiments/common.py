@@ -3,7 +3,9 @@
 Every run is the commands a user types (collect-episodes, train-vpgo, evaluate-vpgo);
 finished runs are reused, so an interrupted experiment continues where it stopped, and
 experiments sharing one OUT share their common runs (all four use the BASELINE model).
-Each writes OUT/<script name>.md.
+A run whose OUT/<run>/evaluation/metrics.json exists is not trained again: copying a
+committed evaluation there (docs/results/experiments/runs/) rebuilds a table without
+its models. Each writes OUT/<script name>.md.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import json
 import shlex
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from benchmarks.machine import invocation, machine
@@ -64,11 +67,13 @@ def train(args, name: str, data_dir: str, extra: list[str] = (), steps: int | No
     return final
 
 
-def evaluate(args, name: str, checkpoint: Path, data_dir: str, extra: list[str] = ()) -> dict:
-    """The scale's evaluation of ``checkpoint``; ``extra`` flags come last, so they override."""
+def evaluate(args, name: str, checkpoint: Path | Callable[[], Path], data_dir: str, extra: list[str] = ()) -> dict:
+    """The scale's evaluation of ``checkpoint`` (a callable is called, training it, only when the
+    evaluation is not there yet); ``extra`` flags come last, so they override."""
     scale, report = SCALES[args.scale], args.out / name / "evaluation"
     if not (report / "metrics.json").is_file():
         split = "all" if scale.grasp_episodes < 100 else "test"
+        checkpoint = checkpoint() if callable(checkpoint) else checkpoint
         run([str(BIN / "evaluate-vpgo"), "--checkpoint", str(checkpoint), "--data", data_dir, "--split", split,
              *scale.evaluation(), "--seed", "0", "--out", str(report), *extra])
     return json.loads((report / "metrics.json").read_text())
