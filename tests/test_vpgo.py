@@ -91,7 +91,8 @@ def test_temperature_zero_rolls_out_the_prior_mean():
     model = VPGO(CONFIGS["tiny"]).eval()
     images, actions, _, _ = batch()
     mean = model.predict(images[:, :2], actions, samples=3, temperature=0.0)
-    assert torch.equal(mean[:, 0], mean[:, 1]) and torch.equal(mean[:, 0], mean[:, 2])
+    # Equal up to rounding: rows of one batch may take differently blocked kernels (seen on AMD EPYC).
+    torch.testing.assert_close(mean[:, 1:], mean[:, :1].expand_as(mean[:, 1:]), rtol=0, atol=1e-5)
     nearer = model.predict(images[:, :2], actions, samples=8, temperature=0.25)
     farther = model.predict(images[:, :2], actions, samples=8, temperature=1.0)
     spread = lambda x: (x - mean[:, :1]).abs().mean().item()  # noqa: E731
@@ -144,9 +145,10 @@ def test_resume_continues_exactly(episode_dir, tmp_path):
     straight, resumed = losses(tmp_path / "straight"), losses(tmp_path / "resumed")
     steps = [json.loads(line)["step"] for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3, 4, 5, 6]
-    # Same batches, weights, optimiser moments and z noise: equal up to float reassociation.
-    assert resumed[3:] == pytest.approx(straight[3:], rel=1e-4)
-    assert resumed[:3] == pytest.approx(straight[:3], rel=1e-4)
+    # Same batches, weights, optimiser moments and z noise: equal up to float reassociation
+    # (two identical fresh runs differ by up to 1.1e-4 relative on AMD EPYC).
+    assert resumed[3:] == pytest.approx(straight[3:], rel=1e-3)
+    assert resumed[:3] == pytest.approx(straight[:3], rel=1e-3)
     final = load_checkpoint(tmp_path / "resumed" / "final.pt")
     assert final["step"] == 6 and final["data"]["train_episodes"] == 2
 
