@@ -7,7 +7,12 @@ them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
 ``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's). With
 ``object_masks``, also ``object_mask`` (L, H, W) bool: the pixels of the objects that
 move in the window, where they are in each frame together with where they were at
-the last context frame (all false where a file has no segmentation).
+the last context frame (all false where a file has no segmentation); and ``object_flow``
+(L - 1, 2, H, W) float32: at each pixel where an object is seen in frame t (1..L-1),
+the image displacement (x, y; pixels at H x W) of that object's centre from frame t to
+frame t - 1, i.e. where the pixel's content was one step earlier, the flow that pixel
+transport warps with; NaN where no object is seen (the robot, the box, the table, files
+without segmentation). It treats each object as translating with its centre.
 
 ``starts="any"`` takes every window of an episode (with ``stride``); ``starts="action"``
 one window per semantic action, whose context frames are the two before its first
@@ -34,6 +39,7 @@ from torch.utils.data import Dataset
 
 from collect.episode_file import EpisodeFileError, episode_length, open_episode, read_frames, read_segmentation
 from collect.lerobot import LeRobotEpisode, LeRobotFolder, LeRobotKeys, is_lerobot_folder
+from sim.camera import CameraIntrinsics, project_points
 
 WINDOW_STARTS = ("any", "action")
 SPLITS = {"train": (0.0, 0.9), "val": (0.9, 0.95), "test": (0.95, 1.0), "all": (0.0, 1.0)}
@@ -75,6 +81,17 @@ def to_five_states(states: np.ndarray) -> np.ndarray:
     fixed = np.zeros((len(states), STATE_DIM))
     fixed[:, : min(STATE_DIM, states.shape[1])] = states[:, :STATE_DIM]
     return fixed
+
+
+def object_flow(segmentation: np.ndarray, centre_pixels: np.ndarray) -> np.ndarray:
+    """Per-pixel flow (L - 1, 2, H, W) of the objects seen in frames 1..L-1 of ``segmentation``
+    (L, H, W; object k seen as k + 1), from their centres' image positions ``centre_pixels``
+    (L, n, 2; x, y): each object's displacement back to the previous frame; NaN elsewhere."""
+    steps, n = len(segmentation) - 1, centre_pixels.shape[1]
+    back = np.full((steps, n + 1, 2), np.nan, np.float32)  # index 0: no object
+    back[:, 1:] = centre_pixels[:-1] - centre_pixels[1:]
+    flow = back[np.arange(steps)[:, None, None], segmentation[1:]]  # (L - 1, H, W, 2)
+    return np.ascontiguousarray(flow.transpose(0, 3, 1, 2))
 
 
 def _action_starts(semantic_index: np.ndarray) -> tuple[int, ...]:
@@ -170,18 +187,27 @@ class EpisodeDataset(Dataset):
         item = {"images": frames, "actions": to_five_actions(actions, states), "states": to_five_states(states),
                 "labels": np.asarray(labels, dtype=np.int64)}
         if self.object_masks:
-            item["segmentation"], item["centres"] = self._segmentation(info, start, stop)
+            item.update(self._segmentation(info, start, stop))
         return item
 
-    def _segmentation(self, info: EpisodeInfo, start: int, stop: int):
+    def _segmentation(self, info: EpisodeInfo, start: int, stop: int) -> dict[str, np.ndarray]:
+        """``segmentation`` (L, H, W) at the image size, object ``centres`` (L, n, 3; m, world frame)
+        and their ``centre_pixels`` (L, n, 2; x, y at the image size)."""
         h, w = self.image_size
         if not info.segmented:
-            return np.zeros((stop - start, h, w), np.uint8), np.zeros((stop - start, 0, 3))
+            return {"segmentation": np.zeros((stop - start, h, w), np.uint8),
+                    "centres": np.zeros((stop - start, 0, 3)), "centre_pixels": np.zeros((stop - start, 0, 2))}
         f = self._file(info.path)
         masks = read_segmentation(f, info.path, start, stop)
-        if masks.shape[1:] != self.image_size:
+        stored = masks.shape[1:]
+        if stored != self.image_size:
             masks = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST) for m in masks])
-        return masks, f["misc/object_positions"][start:stop]
+        centres = f["misc/object_positions"][start:stop]
+        k, extrinsics = f["env/cam0_intrinsics"][:], f["env/cam0_extrinsics"][:]
+        sx, sy = w / stored[1], h / stored[0]  # resizing scales pixel coordinates, centres included
+        camera = CameraIntrinsics(k[0, 0] * sx, k[1, 1] * sy, k[0, 2] * sx, k[1, 2] * sy, h, w)
+        pixels = project_points(centres.reshape(-1, 3), camera, extrinsics[:3, 3], extrinsics[:3, :3])
+        return {"segmentation": masks, "centres": centres, "centre_pixels": pixels.reshape(*centres.shape[:2], 2)}
 
     def _moved_object_mask(self, segmentation: np.ndarray, centres: np.ndarray) -> np.ndarray:
         last = self.context - 1
@@ -205,4 +231,5 @@ class EpisodeDataset(Dataset):
                "states": torch.from_numpy(item["states"]).float(), "labels": torch.from_numpy(item["labels"])}
         if self.object_masks:
             out["object_mask"] = torch.from_numpy(self._moved_object_mask(item["segmentation"], item["centres"]))
+            out["object_flow"] = torch.from_numpy(object_flow(item["segmentation"], item["centre_pixels"]))
         return out

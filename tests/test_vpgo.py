@@ -293,6 +293,35 @@ def test_the_transport_head_learns_at_its_own_rate(episode_dir, tmp_path):
     assert len(parameter_groups(VPGO(replace(cfg, transport=False).model_config()), cfg)) == 1
 
 
+def test_flow_weight_teaches_the_transport_flow_the_objects_motion(episode_dir, tmp_path):
+    from vpgo.train import loss_terms
+
+    cfg = replace(run_config(episode_dir, tmp_path, context=2, horizon=3), transport=True)
+    model = VPGO(cfg.model_config())
+    images, actions, states, labels = batch(2, 5)
+    unseen = {"images": images, "actions": actions, "states": states, "labels": labels,
+              "object_flow": torch.full((2, 4, 2, 48, 64), float("nan"))}
+    carried = {**unseen, "object_flow": unseen["object_flow"].clone()}
+    carried["object_flow"][:, :, 0, 10:20, 30:40], carried["object_flow"][:, :, 1, 10:20, 30:40] = 2.0, -1.0
+    terms = {}
+    for name, data, weight in (("plain", unseen, 0.0), ("unseen", unseen, 1.0), ("carried", carried, 1.0)):
+        torch.manual_seed(0)
+        terms[name] = loss_terms(model, data, replace(cfg, flow_weight=weight))
+    assert torch.equal(terms["plain"]["loss"], terms["unseen"]["loss"])  # no object seen: no flow term
+    assert terms["carried"]["flow_px"].item() == pytest.approx(3.0)  # the head starts at zero flow: |2| + |-1|
+    optimizer = torch.optim.Adam(model.decoder.transport.parameters(), lr=1e-2)
+    for _ in range(40):
+        optimizer.zero_grad()
+        loss_terms(model, carried, replace(cfg, flow_weight=1.0))["flow_px"].backward()
+        optimizer.step()
+    assert loss_terms(model, carried, replace(cfg, flow_weight=1.0))["flow_px"] < 1.5
+    # Training reads the flow from the episodes' segmentation; without transport there is no flow to teach.
+    metrics = train(replace(cfg, flow_weight=1.0, steps=2, batch_size=1, windows="action", horizon=20))
+    assert math.isfinite(metrics["flow_px"])
+    with pytest.raises(ValueError, match="--flow-weight .* add --transport"):
+        train(replace(cfg, transport=False, flow_weight=1.0))
+
+
 def test_two_process_gloo_ddp(episode_dir, tmp_path):
     script = Path(sys.executable).with_name("train-vpgo")
     assert script.exists(), "the package is not installed: pip install -e ."

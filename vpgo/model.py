@@ -141,8 +141,10 @@ class Decoder(nn.Module):
             nn.init.zeros_(self.transport.weight)
             nn.init.zeros_(self.transport.bias)
 
-    def forward(self, h: torch.Tensor, skips: list[torch.Tensor], fed: torch.Tensor | None = None) -> torch.Tensor:
-        """The frame from predictor features ``h``; with transport, blended with ``fed`` (B, 3, H, W) warped."""
+    def forward(self, h: torch.Tensor, skips: list[torch.Tensor],
+                fed: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The frame from predictor features ``h``, and with transport the flow (B, 2, H, W; pixels)
+        that warps ``fed`` (B, 3, H, W) into it, blended with the generated image (else None)."""
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
         for block, skip in zip(self.blocks, reversed(skips)):
@@ -150,10 +152,11 @@ class Decoder(nn.Module):
             h = block(torch.cat([h, skip], dim=1))
         generated = torch.sigmoid(self.out(h))
         if self.transport is None:
-            return generated
+            return generated, None
         head = self.transport(h)
         mask = torch.sigmoid(head[:, 2:] + TRANSPORT_MASK_BIAS)
-        return mask * warp(fed, TRANSPORT_PIXELS * torch.tanh(head[:, :2])) + (1 - mask) * generated
+        flow = TRANSPORT_PIXELS * torch.tanh(head[:, :2])
+        return mask * warp(fed, flow) + (1 - mask) * generated, flow
 
 
 def warp(image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
@@ -265,8 +268,9 @@ class VPGO(nn.Module):
                 labels: torch.Tensor | None = None, context: int = 2, own_frames: float = 0.0) -> dict[str, torch.Tensor]:
         """Pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A).
 
-        Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, and ``kl``
-        (B, T-1), KL(q || p) summed over z per step. After the context each sequence is fed,
+        Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, ``kl``
+        (B, T-1), KL(q || p) summed over z per step, and with transport ``flow`` (B, T-1, 2, H, W),
+        the flow of each step's warp (pixels). After the context each sequence is fed,
         with probability ``own_frames`` per step, the model's own last prediction instead of
         the true frame (scheduled sampling; no gradient flows through the fed-back frame), else
         the true one (teacher forcing, SVG-LP's).
@@ -277,7 +281,7 @@ class VPGO(nn.Module):
         skips_all = [s.view(b, t, *s.shape[1:]) for s in skips_all]
         post_state = prior_state = None
         pred_states = [None, None]
-        frames, kls = [], []
+        frames, kls, flows = [], [], []
         offsets = self._offsets(actions)
         for step in range(1, t):
             h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
@@ -298,10 +302,15 @@ class VPGO(nn.Module):
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
-            frames.append(self.decoder(h, skips, fed))
+            frame, flow = self.decoder(h, skips, fed)
+            frames.append(frame)
+            flows.append(flow)
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
-        return {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
+        out = {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
+        if self.cfg.transport:
+            out["flow"] = torch.stack(flows, 1)
+        return out
 
     @torch.no_grad()
     def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1,
@@ -336,7 +345,7 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
-            frame = self.decoder(h, skips, fed)
+            frame, _ = self.decoder(h, skips, fed)
             outputs.append(frame)
             fed = frame
             h_prev, latest = self.encoder(frame)

@@ -19,7 +19,10 @@ weight); ``object_weight`` (pixels of the objects that move in the window, from 
 episodes' segmentation, weigh that much more again: the carried object covers 0.5-1.9 %
 of a frame, the arm ten times more); ``free_bits`` (nats per frame: the KL of a step
 counts at least this much, so the latent is not pushed to carry nothing); the model's
-``skips``.
+``skips``; ``flow_weight`` (with ``transport``: plus this weight times the L1 error, in
+pixels, of the transport flow at the pixels where the episodes' segmentation shows an
+object, against the simulator's object motion; a warp's gradient alone reaches about a
+pixel, so an unsupervised flow learns to copy the still scene instead of carrying).
 """
 
 from __future__ import annotations
@@ -87,6 +90,7 @@ class TrainConfig:
     change_weight: float = 0.0  # extra L1 weight of pixels that differ from the last context frame
     object_weight: float = 0.0  # extra L1 weight of the moving objects' pixels (needs segmented episodes)
     free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
+    flow_weight: float = 0.0  # weight of the transport flow's error at object pixels (pixels; needs transport)
     val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
     progress: bool = True
@@ -185,8 +189,15 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     kl_per_frame = out["kl"].float().mean(0)  # (T - 1,) nats, batch mean
     kl = kl_per_frame.mean() / target[0, 0].numel()
     penalised = kl_per_frame.clamp(min=cfg.free_bits).mean() / target[0, 0].numel()
-    return {"loss": reconstruction + cfg.beta * penalised, "l1": plain, "kl": kl,
-            "kl_nats_per_frame": kl_per_frame.mean()}
+    terms = {"loss": reconstruction + cfg.beta * penalised, "l1": plain, "kl": kl,
+             "kl_nats_per_frame": kl_per_frame.mean()}
+    if cfg.flow_weight:
+        true_flow = batch["object_flow"][:, : length - 1]
+        seen = torch.isfinite(true_flow[:, :, 0])
+        flow_error = (out["flow"].float() - true_flow.nan_to_num()).abs().sum(2)[seen]
+        terms["flow_px"] = flow_error.mean() if len(flow_error) else flow_error.sum()  # no object seen: no term
+        terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"]
+    return terms
 
 
 @torch.no_grad()
@@ -267,9 +278,12 @@ def setup(cfg: TrainConfig) -> TrainingState:
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     model_cfg = cfg.model_config()
+    if cfg.flow_weight and not model_cfg.transport:
+        raise ValueError("--flow-weight supervises pixel transport's flow: add --transport")
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
-                               cache=cfg.cache, object_masks=cfg.object_weight > 0, starts=cfg.windows,
+                               cache=cfg.cache, object_masks=cfg.object_weight > 0 or cfg.flow_weight > 0,
+                               starts=cfg.windows,
                                lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
                              object_masks=True, starts=cfg.windows, lerobot=cfg.lerobot)
