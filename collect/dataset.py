@@ -7,12 +7,13 @@ them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
 ``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's). With
 ``object_masks``, also ``object_mask`` (L, H, W) bool: the pixels of the objects that
 move in the window, where they are in each frame together with where they were at
-the last context frame (all false where a file has no segmentation); and ``object_flow``
-(L - 1, 2, H, W) float32: at each pixel where an object is seen in frame t (1..L-1),
-the image displacement (x, y; pixels at H x W) of that object's centre from frame t to
-frame t - 1, i.e. where the pixel's content was one step earlier, the flow that pixel
-transport warps with; NaN where no object is seen (the robot, the box, the table, files
-without segmentation). It treats each object as translating with its centre.
+the last context frame (all false where a file has no segmentation). With
+``object_flow``, also ``object_flow`` (L - 1, 2, H, W) float32: at each pixel where an
+object is seen in frame t (1..L-1), the image displacement (x, y; pixels at H x W) of
+that object's centre from frame t to frame t - 1, i.e. where the pixel's content was one
+step earlier, the flow that pixel transport warps with; NaN where no object is seen (the
+robot, the box, the table, files without segmentation). It treats each object as
+translating with its centre.
 
 ``starts="any"`` takes every window of an episode (with ``stride``); ``starts="action"``
 one window per semantic action, whose context frames are the two before its first
@@ -83,7 +84,7 @@ def to_five_states(states: np.ndarray) -> np.ndarray:
     return fixed
 
 
-def object_flow(segmentation: np.ndarray, centre_pixels: np.ndarray) -> np.ndarray:
+def flow_of_objects(segmentation: np.ndarray, centre_pixels: np.ndarray) -> np.ndarray:
     """Per-pixel flow (L - 1, 2, H, W) of the objects seen in frames 1..L-1 of ``segmentation``
     (L, H, W; object k seen as k + 1), from their centres' image positions ``centre_pixels``
     (L, n, 2; x, y): each object's displacement back to the previous frame; NaN elsewhere."""
@@ -118,14 +119,15 @@ class EpisodeDataset(Dataset):
 
     def __init__(self, sources: list[str | Path], split: str = "train", context: int = 2, horizon: int = 10,
                  image_size: tuple[int, int] = (48, 64), stride: int = 1, cache: bool = False,
-                 skip_bad: bool = False, object_masks: bool = False, starts: str = "any",
-                 lerobot: LeRobotKeys = LeRobotKeys()):
+                 skip_bad: bool = False, object_masks: bool = False, object_flow: bool = False,
+                 starts: str = "any", lerobot: LeRobotKeys = LeRobotKeys()):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {tuple(SPLITS)}, got {split!r}")
         if starts not in WINDOW_STARTS:
             raise ValueError(f"--windows must be one of {WINDOW_STARTS}, got {starts!r}")
         self.window, self.context = context + horizon, context
-        self.image_size, self.cache, self.object_masks = image_size, cache, object_masks
+        self.image_size, self.cache, self.object_flow = image_size, cache, object_flow
+        self.object_masks = object_masks or object_flow
         folders = [s for s in sources if is_lerobot_folder(s)]
         files = [p for p in find_episode_files([s for s in sources if s not in folders])
                  if split == "all" or split_of(p) == split]
@@ -231,5 +233,6 @@ class EpisodeDataset(Dataset):
                "states": torch.from_numpy(item["states"]).float(), "labels": torch.from_numpy(item["labels"])}
         if self.object_masks:
             out["object_mask"] = torch.from_numpy(self._moved_object_mask(item["segmentation"], item["centres"]))
-            out["object_flow"] = torch.from_numpy(object_flow(item["segmentation"], item["centre_pixels"]))
+        if self.object_flow:
+            out["object_flow"] = torch.from_numpy(flow_of_objects(item["segmentation"], item["centre_pixels"]))
         return out

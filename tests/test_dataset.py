@@ -79,7 +79,7 @@ def test_object_masks_cover_the_objects_that_move_in_a_window(episode_dir):
 def test_object_flow_points_each_object_pixel_to_where_its_object_was_a_step_earlier(episode_dir):
     from vpgo.model import warp
 
-    dataset = EpisodeDataset([episode_dir], split="all", context=2, horizon=40, object_masks=True, starts="action")
+    dataset = EpisodeDataset([episode_dir], split="all", context=2, horizon=40, object_flow=True, starts="action")
     start = dataset.windows[0][1]
     episode = read_episode(dataset.episodes[0].path)
     segmentation = torch.from_numpy(episode.segmentation[start: start + 42].astype(np.int64))

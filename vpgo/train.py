@@ -282,7 +282,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
         raise ValueError("--flow-weight supervises pixel transport's flow: add --transport")
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
-                               cache=cfg.cache, object_masks=cfg.object_weight > 0 or cfg.flow_weight > 0,
+                               cache=cfg.cache, object_masks=cfg.object_weight > 0, object_flow=cfg.flow_weight > 0,
                                starts=cfg.windows,
                                lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
