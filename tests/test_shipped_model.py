@@ -46,7 +46,10 @@ def test_example_goal_is_reachable_and_recorded_with_the_arm_back_and_the_heap_a
     start_episode(env, goal["seed"])
     start_tcp = env.ee_state()[:3]
     frames = run_semantic_action(env, SemanticAction.from_json(goal["action"]))
-    assert np.array_equal(frames[-1], goal_image) and len(frames) + 1 == goal["steps"]
+    # Another CPU rounds the same physics differently (AMD EPYC against the Intel machine that
+    # recorded the goal: 94 pixels differ, 45 dB, and the rest lasts a step longer).
+    last, recorded = (torch.from_numpy(np.asarray(f)).permute(2, 0, 1) / 255 for f in (frames[-1], goal_image))
+    assert psnr(last, recorded) > 40 and abs(len(frames) + 1 - goal["steps"]) <= 2
     np.testing.assert_allclose(env.ee_state()[:3], start_tcp, atol=0.015)  # the arm is back, clear of the box
     before = np.array([s.position for s in env.object_states()])
     env.step(np.array(STILL_ACTION))
