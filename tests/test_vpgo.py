@@ -302,14 +302,16 @@ def test_flow_weight_teaches_the_transport_flow_the_objects_motion(episode_dir, 
     unseen = {"images": images, "actions": actions, "states": states, "labels": labels,
               "object_flow": torch.full((2, 4, 2, 48, 64), float("nan"))}
     carried = {**unseen, "object_flow": unseen["object_flow"].clone()}
+    carried["object_flow"][:, :, :, 0:40, 0:30] = 0.0  # a still object, 12 times the carried one's pixels
     carried["object_flow"][:, :, 0, 10:20, 30:40], carried["object_flow"][:, :, 1, 10:20, 30:40] = 2.0, -1.0
     terms = {}
     for name, data, weight in (("plain", unseen, 0.0), ("unseen", unseen, 1.0), ("carried", carried, 1.0)):
         torch.manual_seed(0)
         terms[name] = loss_terms(model, data, replace(cfg, flow_weight=weight))
     assert torch.equal(terms["plain"]["loss"], terms["unseen"]["loss"])  # no object seen: no flow term
-    assert terms["carried"]["flow_px"].item() == pytest.approx(3.0)  # the head starts at zero flow: |2| + |-1|
-    optimizer = torch.optim.Adam(model.decoder.transport.parameters(), lr=1e-2)
+    # The head starts at zero flow: |2| + |-1| on the carried object, 0 on the still one, each its own mean.
+    assert terms["carried"]["flow_px"].item() == pytest.approx(3.0)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
     for _ in range(40):
         optimizer.zero_grad()
         loss_terms(model, carried, replace(cfg, flow_weight=1.0))["flow_px"].backward()

@@ -20,9 +20,11 @@ episodes' segmentation, weigh that much more again: the carried object covers 0.
 of a frame, the arm ten times more); ``free_bits`` (nats per frame: the KL of a step
 counts at least this much, so the latent is not pushed to carry nothing); the model's
 ``skips``; ``flow_weight`` (with ``transport``: plus this weight times the L1 error, in
-pixels, of the transport flow at the pixels where the episodes' segmentation shows an
-object, against the simulator's object motion; a warp's gradient alone reaches about a
-pixel, so an unsupervised flow learns to copy the still scene instead of carrying).
+pixels, of the transport flow against the simulator's object motion, at the pixels where
+the episodes' segmentation shows an object: the mean over the moving ones plus the mean
+over the still ones, since moving pixels are about 4 % of the object pixels and a plain
+mean is best served by no flow at all; a warp's gradient alone reaches about a pixel, so
+an unsupervised flow learns to copy the still scene instead of carrying).
 """
 
 from __future__ import annotations
@@ -90,7 +92,7 @@ class TrainConfig:
     change_weight: float = 0.0  # extra L1 weight of pixels that differ from the last context frame
     object_weight: float = 0.0  # extra L1 weight of the moving objects' pixels (needs segmented episodes)
     free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
-    flow_weight: float = 0.0  # weight of the transport flow's error at object pixels (pixels; needs transport)
+    flow_weight: float = 0.0  # weight of the transport flow's error at moving and still object pixels (needs transport)
     val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
     progress: bool = True
@@ -155,6 +157,7 @@ def lr_factor(cfg: TrainConfig, step: int) -> float:
 
 
 CHANGED = 0.05  # a pixel has changed when a channel differs from the last context frame by this much
+FLOWING = 0.5  # an object pixel moves in a step when its true flow is longer than this (pixels)
 
 
 def ramp(step: int, steps: int) -> float:
@@ -194,8 +197,10 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     if cfg.flow_weight:
         true_flow = batch["object_flow"][:, : length - 1]
         seen = torch.isfinite(true_flow[:, :, 0])
-        flow_error = (out["flow"].float() - true_flow.nan_to_num()).abs().sum(2)[seen]
-        terms["flow_px"] = flow_error.mean() if len(flow_error) else flow_error.sum()  # no object seen: no term
+        moving = seen & (true_flow.nan_to_num().norm(dim=2) > FLOWING)
+        error = (out["flow"].float() - true_flow.nan_to_num()).abs().sum(2)
+        terms["flow_px"] = sum(error[where].mean() if where.any() else error.sum() * 0  # no such pixel: no term
+                               for where in (moving, seen & ~moving))
         terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"]
     return terms
 
