@@ -194,17 +194,19 @@ class EpisodeDataset(Dataset):
 
     def _segmentation(self, info: EpisodeInfo, start: int, stop: int) -> dict[str, np.ndarray]:
         """``segmentation`` (L, H, W) at the image size, object ``centres`` (L, n, 3; m, world frame)
-        and their ``centre_pixels`` (L, n, 2; x, y at the image size)."""
+        and, with ``object_flow``, their ``centre_pixels`` (L, n, 2; x, y at the image size)."""
         h, w = self.image_size
         if not info.segmented:
-            return {"segmentation": np.zeros((stop - start, h, w), np.uint8),
-                    "centres": np.zeros((stop - start, 0, 3)), "centre_pixels": np.zeros((stop - start, 0, 2))}
+            empty = {"segmentation": np.zeros((stop - start, h, w), np.uint8), "centres": np.zeros((stop - start, 0, 3))}
+            return {**empty, "centre_pixels": np.zeros((stop - start, 0, 2))} if self.object_flow else empty
         f = self._file(info.path)
         masks = read_segmentation(f, info.path, start, stop)
         stored = masks.shape[1:]
         if stored != self.image_size:
             masks = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST) for m in masks])
         centres = f["misc/object_positions"][start:stop]
+        if not self.object_flow:
+            return {"segmentation": masks, "centres": centres}
         k, extrinsics = f["env/cam0_intrinsics"][:], f["env/cam0_extrinsics"][:]
         sx, sy = w / stored[1], h / stored[0]  # resizing scales pixel coordinates, centres included
         camera = CameraIntrinsics(k[0, 0] * sx, k[1, 1] * sy, k[0, 2] * sx, k[1, 2] * sy, h, w)

@@ -197,8 +197,9 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     if cfg.flow_weight:
         true_flow = batch["object_flow"][:, : length - 1]
         seen = torch.isfinite(true_flow[:, :, 0])
-        moving = seen & (true_flow.nan_to_num().norm(dim=2) > FLOWING)
-        error = (out["flow"].float() - true_flow.nan_to_num()).abs().sum(2)
+        true_flow = true_flow.nan_to_num()
+        moving = seen & (true_flow.norm(dim=2) > FLOWING)
+        error = (out["flow"].float() - true_flow).abs().sum(2)
         terms["flow_px"] = sum(error[where].mean() if where.any() else error.sum() * 0  # no such pixel: no term
                                for where in (moving, seen & ~moving))
         terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"]
