@@ -252,6 +252,22 @@ def test_warp_moves_image_content_by_the_flow():
     assert torch.equal(warp(image, torch.zeros_like(flow)), image)
 
 
+def test_transport_moves_the_fed_frame_by_its_translation_where_it_is_carried():
+    from vpgo.model import Transport
+
+    transport = Transport(state_size=4, channels=2, fed_channels=1, groups=1)
+    with torch.no_grad():
+        transport.sources[-1].bias.copy_(torch.tensor([0.0, 0.0, 50.0]))  # every pixel carried
+        transport.translation.bias.copy_(torch.atanh(torch.tensor([-2.0, 1.0]) / 8.0))
+    fed = torch.rand(1, 3, 6, 8)
+    generated = torch.rand(1, 3, 6, 8)
+    frame, out = transport(torch.zeros(1, 4), torch.zeros(1, 2, 6, 8), generated, fed, torch.zeros(1, 1, 6, 8))
+    assert torch.allclose(out["translation"], torch.tensor([[-2.0, 1.0]]), atol=1e-5)
+    assert torch.allclose(out["carried"], torch.ones(1, 6, 8))
+    # Content moves 2 to the right and 1 up (the border repeats).
+    assert torch.allclose(frame[0, :, 0, 2:], fed[0, :, 1, :6], atol=1e-4)
+
+
 def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tiny_checkpoint):
     from vpgo.checkpoint import load_checkpoint, load_fine_tuned
     from vpgo.model import TRANSPORT_MASK_BIAS
@@ -265,8 +281,9 @@ def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tin
     before = plain.predict(images[:, :2], actions, temperature=0)
     torch.manual_seed(0)
     after = transport.predict(images[:, :2], actions, temperature=0)
-    # At first only the mask's bias blends in the fed-in frame (no flow): nearly the same predictions.
-    assert 0 < (after - before).abs().max() <= torch.sigmoid(torch.tensor(TRANSPORT_MASK_BIAS)) + 1e-6
+    # At first only the biases blend in the fed-in frame (not moved): nearly the same predictions.
+    copied = 2 / (2 + math.exp(-TRANSPORT_MASK_BIAS))
+    assert 0 < (after - before).abs().max() <= copied + 1e-6
     with pytest.raises(CheckpointError, match="missing"):
         load_fine_tuned(tiny_checkpoint, transport, {k: v for k, v in plain.state_dict().items()
                                                      if not k.startswith("encoder.")})
@@ -278,7 +295,7 @@ def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tin
                                                    "model_config": asdict(untrained.cfg)})
     train(replace(cfg, transport=True, init=str(init)))
     trained = load_checkpoint(tmp_path / "final.pt")
-    assert trained["model_config"]["transport"] and trained["model"]["decoder.transport.weight"].abs().sum() > 0
+    assert trained["model_config"]["transport"] and trained["model"]["decoder.transport.sources.1.weight"].abs().sum() > 0
 
 
 def test_the_transport_head_learns_at_its_own_rate(episode_dir, tmp_path):
@@ -309,14 +326,14 @@ def test_flow_weight_teaches_the_transport_flow_the_objects_motion(episode_dir, 
         torch.manual_seed(0)
         terms[name] = loss_terms(model, data, replace(cfg, flow_weight=weight))
     assert torch.equal(terms["plain"]["loss"], terms["unseen"]["loss"])  # no object seen: no flow term
-    # The head starts at zero flow: |2| + |-1| on the carried object, 0 on the still one, each its own mean.
+    # The translation starts at zero: |2| + |-1| on the carried object; the still one does not count.
     assert terms["carried"]["flow_px"].item() == pytest.approx(3.0)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
     for _ in range(40):
         optimizer.zero_grad()
         loss_terms(model, carried, replace(cfg, flow_weight=1.0))["flow_px"].backward()
         optimizer.step()
-    assert loss_terms(model, carried, replace(cfg, flow_weight=1.0))["flow_px"] < 1.5
+    assert loss_terms(model, carried, replace(cfg, flow_weight=1.0))["flow_px"] < 0.5
     # Training reads the flow from the episodes' segmentation; without transport there is no flow to teach.
     metrics = train(replace(cfg, flow_weight=1.0, steps=2, batch_size=1, windows="action", horizon=20))
     assert math.isfinite(metrics["flow_px"])

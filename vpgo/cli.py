@@ -112,7 +112,7 @@ def train_main(argv: list[str] | None = None) -> None:
     long.add_argument("--transport-lr-scale", type=float, default=default["transport_lr_scale"],
                       help="the transport head's learning rate, in units of --lr")
     long.add_argument("--flow-weight", type=float, default=default["flow_weight"],
-                      help="with --transport: weight of the flow's error (pixels) against the objects' true motion")
+                      help="with --transport: weight of its translation's error (pixels) against the objects' true motion")
     long.add_argument("--action-offsets", action="store_true",
                       help="also condition on the actions' running sum: where the arm was sent")
     long.add_argument("--val-samples", type=int, default=default["val_samples"],

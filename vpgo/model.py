@@ -7,9 +7,9 @@ state, the semantic element label and the actions' running sum (``action_offsets
 and the decoder (mirroring the encoder, with
 skip connections from the last context frame, or with ``skips="latest"`` from the
 frame fed in, predicted ones included) outputs x_t through a sigmoid. With
-``transport``, x_t is composited: a per-pixel mask blends that generated image with
-the frame fed in warped by a predicted flow (Finn et al.'s pixel transport), so that
-what the gripper carries can move with it instead of being drawn from the 3x4 code.
+``transport``, x_t is composited per pixel from that generated image, the frame fed in
+and the frame fed in moved by one predicted translation (pixel transport after Finn et
+al.), so that what the gripper carries can move with it.
 
 z_t is spatial: (z_channels, 3, 4). The posterior q(z_t | x_{0:t}) is a ConvLSTM over
 the encodings of x_t and a_{t-1}; the learned prior p(z_t | x_{0:t-1}) a ConvLSTM
@@ -33,9 +33,10 @@ ENCODERS = {
 }
 VGG_CHANNELS = (64, 128, 256, 512)
 SKIPS = ("last_context", "latest")
-TRANSPORT_PIXELS = 8.0  # the flow's bound per step (pixels at 48x64): the gripper moves 2-5
-# The mask's bias at initialisation: the blend starts at 2 % transported, 98 % generated,
-# so weights trained without transport fine-tune from nearly their own predictions.
+TRANSPORT_PIXELS = 8.0  # the translation's bound per step (pixels at 48x64): the gripper moves 2-5
+# Each copy's logit against the generated image's at initialisation: the blend starts at
+# 3.5 % copied, 96.5 % generated, so weights trained without transport fine-tune from
+# nearly their own predictions.
 TRANSPORT_MASK_BIAS = -4.0
 # The running sum of (dx, dy, dz, dyaw) is divided by this before encoding (m, m, m, rad):
 # about the workspace's half-width and a quarter turn.
@@ -69,7 +70,7 @@ class VPGOConfig:
     # Decoder skips from the last context frame (SVG's; the static scene is easy to copy) or
     # from the latest frame fed in (in rollouts the model's own prediction).
     skips: str = "last_context"
-    transport: bool = False  # composite each frame with the fed-in frame warped by a predicted flow
+    transport: bool = False  # composite each frame with the fed-in frame, as it is and moved
 
     def __post_init__(self):
         if self.skips not in SKIPS:
@@ -135,16 +136,15 @@ class Decoder(nn.Module):
             cin = cout
         self.blocks = nn.ModuleList(blocks)
         self.out = nn.Conv2d(cin, 3, 3, padding=1)
-        self.transport = None
-        if cfg.transport:  # flow (x, y) and mask logit; zero at first: no motion, mask at its bias
-            self.transport = nn.Conv2d(cin, 3, 3, padding=1)
-            nn.init.zeros_(self.transport.weight)
-            nn.init.zeros_(self.transport.bias)
+        self.transport = (Transport(in_channels * cfg.latent_size[0] * cfg.latent_size[1], cin,
+                                    encoder.channels[0], cfg.groups) if cfg.transport else None)
 
-    def forward(self, h: torch.Tensor, skips: list[torch.Tensor],
-                fed: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """The frame from predictor features ``h``, and with transport the flow (B, 2, H, W; pixels)
-        that warps ``fed`` (B, 3, H, W) into it, blended with the generated image (else None)."""
+    def forward(self, h: torch.Tensor, skips: list[torch.Tensor], fed: torch.Tensor | None = None,
+                fed_features: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
+        """The frame from predictor features ``h`` (B, C, 3, 4); with transport it is composited
+        from ``fed`` (B, 3, H, W), the frame fed in, and ``fed_features``, the encoder's first-block
+        features of it, and the transport's outputs are returned too (else None)."""
+        state = h
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
         for block, skip in zip(self.blocks, reversed(skips)):
@@ -153,10 +153,40 @@ class Decoder(nn.Module):
         generated = torch.sigmoid(self.out(h))
         if self.transport is None:
             return generated, None
-        head = self.transport(h)
-        mask = torch.sigmoid(head[:, 2:] + TRANSPORT_MASK_BIAS)
-        flow = TRANSPORT_PIXELS * torch.tanh(head[:, :2])
-        return mask * warp(fed, flow) + (1 - mask) * generated, flow
+        return self.transport(state, h, generated, fed, fed_features)
+
+
+class Transport(nn.Module):
+    """Pixel transport: what the gripper carries is moved, not redrawn from the 3x4 code.
+
+    A carried object moves with the gripper, by what the action commands, so one translation
+    per frame is read from the predictor's state: ``translation`` (x, y), in pixels at the
+    image size and at most ``TRANSPORT_PIXELS``, from each pixel back to where its content
+    was in the frame fed in (``warp``'s flow). Each pixel then blends three sources by a softmax over logits
+    from the decoder's last features and those of the frame fed in: the generated image, the
+    frame fed in as it is (the still scene) and the frame fed in moved by the translation
+    (``carried``, its weight). Both heads start at zero: no motion, and the two copies at
+    ``TRANSPORT_MASK_BIAS`` each against the generated image.
+    """
+
+    def __init__(self, state_size: int, channels: int, fed_channels: int, groups: int):
+        super().__init__()
+        self.translation = nn.Linear(state_size, 2)
+        self.sources = nn.Sequential(_conv(channels + fed_channels, channels, groups),
+                                     nn.Conv2d(channels, 3, 3, padding=1))
+        for layer in (self.translation, self.sources[-1]):
+            nn.init.zeros_(layer.weight)
+            nn.init.zeros_(layer.bias)
+        self.register_buffer("bias", torch.tensor([0.0, TRANSPORT_MASK_BIAS, TRANSPORT_MASK_BIAS]).view(1, 3, 1, 1),
+                             persistent=False)
+
+    def forward(self, state: torch.Tensor, features: torch.Tensor, generated: torch.Tensor, fed: torch.Tensor,
+                fed_features: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        translation = TRANSPORT_PIXELS * torch.tanh(self.translation(state.flatten(1)))
+        weights = torch.softmax(self.sources(torch.cat([features, fed_features], 1)) + self.bias, dim=1)
+        moved = warp(fed, translation[:, :, None, None].expand(-1, -1, *fed.shape[-2:]))
+        frame = weights[:, :1] * generated + weights[:, 1:2] * fed + weights[:, 2:] * moved
+        return frame, {"translation": translation, "carried": weights[:, 2]}
 
 
 def warp(image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
@@ -269,8 +299,8 @@ class VPGO(nn.Module):
         """Pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A).
 
         Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, ``kl``
-        (B, T-1), KL(q || p) summed over z per step, and with transport ``flow`` (B, T-1, 2, H, W),
-        the flow of each step's warp (pixels). After the context each sequence is fed,
+        (B, T-1), KL(q || p) summed over z per step, and with transport ``translation``
+        (B, T-1, 2), each step's (x, y) in pixels, and ``carried`` (B, T-1, H, W), its weight. After the context each sequence is fed,
         with probability ``own_frames`` per step, the model's own last prediction instead of
         the true frame (scheduled sampling; no gradient flows through the fed-back frame), else
         the true one (teacher forcing, SVG-LP's).
@@ -281,7 +311,7 @@ class VPGO(nn.Module):
         skips_all = [s.view(b, t, *s.shape[1:]) for s in skips_all]
         post_state = prior_state = None
         pred_states = [None, None]
-        frames, kls, flows = [], [], []
+        frames, kls, transports = [], [], []
         offsets = self._offsets(actions)
         for step in range(1, t):
             h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
@@ -302,14 +332,14 @@ class VPGO(nn.Module):
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
-            frame, flow = self.decoder(h, skips, fed)
+            frame, transport = self.decoder(h, skips, fed, fed_skips[0])
             frames.append(frame)
-            flows.append(flow)
+            transports.append(transport)
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
         out = {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
         if self.cfg.transport:
-            out["flow"] = torch.stack(flows, 1)
+            out.update({key: torch.stack([t[key] for t in transports], 1) for key in transports[0]})
         return out
 
     @torch.no_grad()
@@ -332,7 +362,7 @@ class VPGO(nn.Module):
         encoded = encoded.view(b * samples, c, *encoded.shape[1:])
         skips = [s.view(b * samples, c, *s.shape[1:])[:, -1] for s in skips]
         prior_state, pred_states = None, [None, None]
-        h_prev, outputs, fed = encoded[:, 0], [], frames[:, -1]
+        h_prev, outputs, fed, fed_skips = encoded[:, 0], [], frames[:, -1], skips
         offsets = self._offsets(actions)
         for step in range(1, c + horizon):
             state = None if states is None else states[:, min(step - 1, c - 1)]
@@ -345,12 +375,12 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
-            frame, _ = self.decoder(h, skips, fed)
+            frame, _ = self.decoder(h, skips, fed, fed_skips[0])
             outputs.append(frame)
             fed = frame
-            h_prev, latest = self.encoder(frame)
+            h_prev, fed_skips = self.encoder(frame)
             if self.cfg.skips == "latest":
-                skips = latest
+                skips = fed_skips
         return torch.stack(outputs, 1).view(b, samples, horizon, *outputs[0].shape[1:])
 
     def config_dict(self) -> dict:

@@ -20,11 +20,12 @@ episodes' segmentation, weigh that much more again: the carried object covers 0.
 of a frame, the arm ten times more); ``free_bits`` (nats per frame: the KL of a step
 counts at least this much, so the latent is not pushed to carry nothing); the model's
 ``skips``; ``flow_weight`` (with ``transport``: plus this weight times the L1 error, in
-pixels, of the transport flow against the simulator's object motion, at the pixels where
-the episodes' segmentation shows an object: the mean over the moving ones plus the mean
-over the still ones, since moving pixels are about 4 % of the object pixels and a plain
-mean is best served by no flow at all; a warp's gradient alone reaches about a pixel, so
-an unsupervised flow learns to copy the still scene instead of carrying).
+pixels, of the transport's translation against the simulator's object motion at the pixels
+where the episodes' segmentation shows a moving object; a warp's gradient alone reaches
+about a pixel, so an unsupervised transport learns to copy the still scene instead of
+carrying. The blend stays the reconstruction's to learn: taught to use the moved frame at
+moving object pixels too, it dragged the heap along in rollouts, 21.2 dB on validation
+against 22.2).
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ class TrainConfig:
     change_weight: float = 0.0  # extra L1 weight of pixels that differ from the last context frame
     object_weight: float = 0.0  # extra L1 weight of the moving objects' pixels (needs segmented episodes)
     free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
-    flow_weight: float = 0.0  # weight of the transport flow's error at moving and still object pixels (needs transport)
+    flow_weight: float = 0.0  # weight of the transport translation's error at moving object pixels (needs transport)
     val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
     progress: bool = True
@@ -195,13 +196,14 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     terms = {"loss": reconstruction + cfg.beta * penalised, "l1": plain, "kl": kl,
              "kl_nats_per_frame": kl_per_frame.mean()}
     if cfg.flow_weight:
-        true_flow = batch["object_flow"][:, : length - 1]
-        seen = torch.isfinite(true_flow[:, :, 0])
-        true_flow = true_flow.nan_to_num()
-        moving = seen & (true_flow.norm(dim=2) > FLOWING)
-        error = (out["flow"].float() - true_flow).abs().sum(2)
-        terms["flow_px"] = sum(error[where].mean() if where.any() else error.sum() * 0  # no such pixel: no term
-                               for where in (moving, seen & ~moving))
+        true_flow = batch["object_flow"][:, : length - 1].nan_to_num()  # NaN where no object is seen
+        moving = true_flow.norm(dim=2) > FLOWING
+        if moving.any():
+            translation = out["translation"].float()[..., None, None]
+            terms["flow_px"] = (translation - true_flow).abs().sum(2)[moving].mean()
+            terms["carried_weight"] = out["carried"].float()[moving].mean().detach()  # whether the blend uses it
+        else:  # no object moves in this batch: no term
+            terms["flow_px"] = terms["carried_weight"] = out["translation"].sum() * 0
         terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"]
     return terms
 
