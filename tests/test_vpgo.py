@@ -310,7 +310,7 @@ def test_the_transport_head_learns_at_its_own_rate(episode_dir, tmp_path):
     assert len(parameter_groups(VPGO(replace(cfg, transport=False).model_config()), cfg)) == 1
 
 
-def test_flow_weight_teaches_the_transport_flow_the_objects_motion(episode_dir, tmp_path):
+def test_flow_weight_teaches_the_transport_translation_the_objects_motion(episode_dir, tmp_path):
     from vpgo.train import loss_terms
 
     cfg = replace(run_config(episode_dir, tmp_path, context=2, horizon=3), transport=True)

@@ -162,11 +162,11 @@ class Transport(nn.Module):
     A carried object moves with the gripper, by what the action commands, so one translation
     per frame is read from the predictor's state: ``translation`` (x, y), in pixels at the
     image size and at most ``TRANSPORT_PIXELS``, from each pixel back to where its content
-    was in the frame fed in (``warp``'s flow). Each pixel then blends three sources by a softmax over logits
-    from the decoder's last features and those of the frame fed in: the generated image, the
-    frame fed in as it is (the still scene) and the frame fed in moved by the translation
-    (``carried``, its weight). Both heads start at zero: no motion, and the two copies at
-    ``TRANSPORT_MASK_BIAS`` each against the generated image.
+    was in the frame fed in (``warp``'s flow). Each pixel then blends three sources by a
+    softmax over logits from the decoder's last features and those of the frame fed in: the
+    generated image, the frame fed in as it is (the still scene) and the frame fed in moved
+    by the translation (``carried``, its weight). Both heads start at zero: no motion, and
+    the two copies at ``TRANSPORT_MASK_BIAS`` each against the generated image.
     """
 
     def __init__(self, state_size: int, channels: int, fed_channels: int, groups: int):
@@ -300,10 +300,10 @@ class VPGO(nn.Module):
 
         Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, ``kl``
         (B, T-1), KL(q || p) summed over z per step, and with transport ``translation``
-        (B, T-1, 2), each step's (x, y) in pixels, and ``carried`` (B, T-1, H, W), its weight. After the context each sequence is fed,
-        with probability ``own_frames`` per step, the model's own last prediction instead of
-        the true frame (scheduled sampling; no gradient flows through the fed-back frame), else
-        the true one (teacher forcing, SVG-LP's).
+        (B, T-1, 2), each step's (x, y) in pixels, and ``carried`` (B, T-1, H, W), its weight.
+        After the context each sequence is fed, with probability ``own_frames`` per step, the
+        model's own last prediction instead of the true frame (scheduled sampling; no gradient
+        flows through the fed-back frame), else the true one (teacher forcing, SVG-LP's).
         """
         b, t = images.shape[:2]
         encoded, skips_all = self.encoder(images.flatten(0, 1))
