@@ -165,7 +165,7 @@ class Transport(nn.Module):
     was in the frame fed in (``warp``'s flow). Each pixel then blends three sources by a
     softmax over logits from the decoder's last features and those of the frame fed in: the
     generated image, the frame fed in as it is (the still scene) and the frame fed in moved
-    by the translation (``carried``, its weight). Both heads start at zero: no motion, and
+    by the translation (``carried``, its weight). Both heads start with zero weights: no motion, and
     the two copies at ``TRANSPORT_MASK_BIAS`` each against the generated image.
     """
 
@@ -177,13 +177,13 @@ class Transport(nn.Module):
         for layer in (self.translation, self.sources[-1]):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
-        self.register_buffer("bias", torch.tensor([0.0, TRANSPORT_MASK_BIAS, TRANSPORT_MASK_BIAS]).view(1, 3, 1, 1),
-                             persistent=False)
+        with torch.no_grad():  # logits of (generated, as fed, moved)
+            self.sources[-1].bias[1:] = TRANSPORT_MASK_BIAS
 
     def forward(self, state: torch.Tensor, features: torch.Tensor, generated: torch.Tensor, fed: torch.Tensor,
                 fed_features: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         translation = TRANSPORT_PIXELS * torch.tanh(self.translation(state.flatten(1)))
-        weights = torch.softmax(self.sources(torch.cat([features, fed_features], 1)) + self.bias, dim=1)
+        weights = torch.softmax(self.sources(torch.cat([features, fed_features], 1)), dim=1)
         moved = warp(fed, translation[:, :, None, None].expand(-1, -1, *fed.shape[-2:]))
         frame = weights[:, :1] * generated + weights[:, 1:2] * fed + weights[:, 2:] * moved
         return frame, {"translation": translation, "carried": weights[:, 2]}
