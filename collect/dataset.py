@@ -13,7 +13,9 @@ object is seen in frame t (1..L-1), the image displacement (x, y; pixels at H x 
 that object's centre from frame t to frame t - 1, i.e. where the pixel's content was one
 step earlier, the flow that pixel transport warps with; NaN where no object is seen (the
 robot, the box, the table, files without segmentation). It treats each object as
-translating with its centre.
+translating with its centre. ``object_displacement``, of the same shape, is the same back to
+frame t's anchor instead, the last true frame a prediction of frame t sees (t - 1 within the
+context, the last context frame after it): where pixel transport finds the pixel's content.
 
 ``starts="any"`` takes every window of an episode (with ``stride``); ``starts="action"``
 one window per semantic action, whose context frames are the two before its first
@@ -84,13 +86,13 @@ def to_five_states(states: np.ndarray) -> np.ndarray:
     return fixed
 
 
-def flow_of_objects(segmentation: np.ndarray, centre_pixels: np.ndarray) -> np.ndarray:
+def flow_of_objects(segmentation: np.ndarray, centre_pixels: np.ndarray, sources: np.ndarray) -> np.ndarray:
     """Per-pixel flow (L - 1, 2, H, W) of the objects seen in frames 1..L-1 of ``segmentation``
     (L, H, W; object k seen as k + 1), from their centres' image positions ``centre_pixels``
-    (L, n, 2; x, y): each object's displacement back to the previous frame; NaN elsewhere."""
+    (L, n, 2; x, y): each object's displacement back to frame ``sources[t - 1]``; NaN elsewhere."""
     steps, n = len(segmentation) - 1, centre_pixels.shape[1]
     back = np.full((steps, n + 1, 2), np.nan, np.float32)  # index 0: no object
-    back[:, 1:] = centre_pixels[:-1] - centre_pixels[1:]
+    back[:, 1:] = centre_pixels[sources] - centre_pixels[1:]
     flow = back[np.arange(steps)[:, None, None], segmentation[1:]]  # (L - 1, H, W, 2)
     return np.ascontiguousarray(flow.transpose(0, 3, 1, 2))
 
@@ -236,5 +238,7 @@ class EpisodeDataset(Dataset):
         if self.object_masks:
             out["object_mask"] = torch.from_numpy(self._moved_object_mask(item["segmentation"], item["centres"]))
         if self.object_flow:
-            out["object_flow"] = torch.from_numpy(flow_of_objects(item["segmentation"], item["centre_pixels"]))
+            steps = np.arange(len(images) - 1)
+            for key, sources in (("object_flow", steps), ("object_displacement", np.minimum(steps, self.context - 1))):
+                out[key] = torch.from_numpy(flow_of_objects(item["segmentation"], item["centre_pixels"], sources))
         return out

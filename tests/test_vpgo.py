@@ -252,20 +252,34 @@ def test_warp_moves_image_content_by_the_flow():
     assert torch.equal(warp(image, torch.zeros_like(flow)), image)
 
 
-def test_transport_moves_the_fed_frame_by_its_translation_where_it_is_carried():
+def test_transport_moves_the_anchor_by_the_summed_translations_where_it_is_carried():
     from vpgo.model import Transport
 
-    transport = Transport(state_size=4, channels=2, fed_channels=1, groups=1)
+    transport = Transport(state_size=4, channels=2, anchor_channels=1, groups=1)
     with torch.no_grad():
         transport.sources[-1].bias.copy_(torch.tensor([0.0, 0.0, 50.0]))  # every pixel carried
-        transport.translation.bias.copy_(torch.atanh(torch.tensor([-2.0, 1.0]) / 8.0))
-    fed = torch.rand(1, 3, 6, 8)
+        gain = transport.translation.bias.view(2, 4)  # x and y per (dx, dy, dz, 1)
+        gain[:, 1] = torch.atanh(torch.tensor([-3.0, 1.0]) / 8.0)
+    anchor = torch.rand(1, 3, 6, 8)
     generated = torch.rand(1, 3, 6, 8)
-    frame, out = transport(torch.zeros(1, 4), torch.zeros(1, 2, 6, 8), generated, fed, torch.zeros(1, 1, 6, 8))
-    assert torch.allclose(out["translation"], torch.tensor([[-2.0, 1.0]]), atol=1e-5)
+    action = torch.tensor([[0.0, 1.0, 0.0, 0.5, -1.0]])  # a dy of 1 (scaled); yaw and gripper move nothing
+    frame, out = transport(torch.zeros(1, 4), action, torch.zeros(1, 2, 6, 8), generated, anchor,
+                           torch.zeros(1, 1, 6, 8), displacement=torch.tensor([[1.0, 0.0]]))
+    assert torch.allclose(out["displacement"], torch.tensor([[-2.0, 1.0]]), atol=1e-5)
     assert torch.allclose(out["carried"], torch.ones(1, 6, 8))
     # Content moves 2 to the right and 1 up (the border repeats).
-    assert torch.allclose(frame[0, :, 0, 2:], fed[0, :, 1, :6], atol=1e-4)
+    assert torch.allclose(frame[0, :, 0, 2:], anchor[0, :, 1, :6], atol=1e-4)
+
+
+def test_rollouts_move_the_last_context_frame_not_their_own_predictions():
+    model = VPGO(replace(CONFIGS["tiny"], transport=True)).eval()
+    with torch.no_grad():
+        model.decoder.transport.sources[-1].bias.copy_(torch.tensor([0.0, 0.0, 50.0]))
+        model.decoder.transport.translation.bias.view(2, 4)[0, 3] = math.atanh(1.0 / 8.0)  # whatever the action
+    images, actions, _, _ = batch(1, 5)
+    frames = model.predict(images[:, :2], actions, temperature=0)[0, 0]
+    for k, frame in enumerate(frames, start=1):  # k pixels to the left of the last context frame, unblurred
+        assert torch.allclose(frame[..., : -k], images[0, 1, :, :, k:], atol=1e-4)
 
 
 def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tiny_checkpoint):
@@ -310,35 +324,43 @@ def test_the_transport_head_learns_at_its_own_rate(episode_dir, tmp_path):
     assert len(parameter_groups(VPGO(replace(cfg, transport=False).model_config()), cfg)) == 1
 
 
-def test_flow_weight_teaches_the_transport_translation_the_objects_motion(episode_dir, tmp_path):
+def test_flow_and_carry_weights_teach_the_transport_the_carried_objects_motion(episode_dir, tmp_path):
     from vpgo.train import loss_terms
 
     cfg = replace(run_config(episode_dir, tmp_path, context=2, horizon=3), transport=True)
     model = VPGO(cfg.model_config())
     images, actions, states, labels = batch(2, 5)
+    actions = actions * model.action_scale  # within the environment's bounds, as collected
     unseen = {"images": images, "actions": actions, "states": states, "labels": labels,
               "object_flow": torch.full((2, 4, 2, 48, 64), float("nan"))}
+    unseen["object_displacement"] = unseen["object_flow"]
     carried = {**unseen, "object_flow": unseen["object_flow"].clone()}
     carried["object_flow"][:, :, :, 0:40, 0:30] = 0.0  # a still object, 12 times the carried one's pixels
     carried["object_flow"][:, :, 0, 10:20, 30:40], carried["object_flow"][:, :, 1, 10:20, 30:40] = 2.0, -1.0
+    # Back to the anchor: a step within the context, then 2 and 3 steps.
+    carried["object_displacement"] = carried["object_flow"] * torch.tensor([1.0, 1.0, 2.0, 3.0])[:, None, None, None]
+    taught = replace(cfg, flow_weight=1.0, carry_weight=1.0)
     terms = {}
-    for name, data, weight in (("plain", unseen, 0.0), ("unseen", unseen, 1.0), ("carried", carried, 1.0)):
+    for name, data, weights in (("plain", unseen, cfg), ("unseen", unseen, replace(cfg, flow_weight=1.0)),
+                                ("carried", carried, taught)):
         torch.manual_seed(0)
-        terms[name] = loss_terms(model, data, replace(cfg, flow_weight=weight))
+        terms[name] = loss_terms(model, data, weights)
     assert torch.equal(terms["plain"]["loss"], terms["unseen"]["loss"])  # no object seen: no flow term
     # The translation starts at zero: |2| + |-1| on the carried object; the still one does not count.
     assert terms["carried"]["flow_px"].item() == pytest.approx(3.0)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
     for _ in range(40):
         optimizer.zero_grad()
-        loss_terms(model, carried, replace(cfg, flow_weight=1.0))["flow_px"].backward()
+        step = loss_terms(model, carried, taught)
+        (step["flow_px"] + step["carry_nll"]).backward()
         optimizer.step()
-    assert loss_terms(model, carried, replace(cfg, flow_weight=1.0))["flow_px"] < 0.5
+    after = loss_terms(model, carried, taught)
+    assert after["flow_px"] < 0.5 and after["carried_weight"] > 3 * terms["carried"]["carried_weight"]
     # Training reads the flow from the episodes' segmentation; without transport there is no flow to teach.
-    metrics = train(replace(cfg, flow_weight=1.0, steps=2, batch_size=1, windows="action", horizon=20))
-    assert math.isfinite(metrics["flow_px"])
-    with pytest.raises(ValueError, match="--flow-weight .* add --transport"):
-        train(replace(cfg, transport=False, flow_weight=1.0))
+    metrics = train(replace(taught, steps=2, batch_size=1, windows="action", horizon=20))
+    assert math.isfinite(metrics["flow_px"]) and math.isfinite(metrics["carry_nll"])
+    with pytest.raises(ValueError, match="--flow-weight and --carry-weight .* add --transport"):
+        train(replace(cfg, transport=False, carry_weight=1.0))
 
 
 def test_two_process_gloo_ddp(episode_dir, tmp_path):

@@ -108,11 +108,13 @@ def train_main(argv: list[str] | None = None) -> None:
     long.add_argument("--free-bits", type=float, default=default["free_bits"],
                       help="nats per frame below which the KL is not pushed down")
     long.add_argument("--transport", action="store_true",
-                      help="pixel transport: blend each frame with the fed-in frame warped by a predicted flow")
+                      help="pixel transport: blend each frame with the last true frame, as it is and moved")
     long.add_argument("--transport-lr-scale", type=float, default=default["transport_lr_scale"],
                       help="the transport head's learning rate, in units of --lr")
     long.add_argument("--flow-weight", type=float, default=default["flow_weight"],
                       help="with --transport: weight of its translation's error (pixels) against the objects' true motion")
+    long.add_argument("--carry-weight", type=float, default=default["carry_weight"],
+                      help="with --transport: weight of its blend's classification of carried against still pixels")
     long.add_argument("--action-offsets", action="store_true",
                       help="also condition on the actions' running sum: where the arm was sent")
     long.add_argument("--val-samples", type=int, default=default["val_samples"],
@@ -122,9 +124,9 @@ def train_main(argv: list[str] | None = None) -> None:
     if not 0 <= args.own_frames <= 1:
         parser.error(f"--own-frames must be a probability in [0, 1], got {args.own_frames}")
     if min(args.curriculum, args.own_frames_ramp, args.change_weight, args.object_weight, args.free_bits,
-           args.flow_weight) < 0 or args.val_samples < 1 or args.transport_lr_scale <= 0:
-        parser.error("--curriculum, --own-frames-ramp, --change-weight, --object-weight, --free-bits and "
-                     "--flow-weight must be >= 0, --val-samples >= 1, --transport-lr-scale > 0")
+           args.flow_weight, args.carry_weight) < 0 or args.val_samples < 1 or args.transport_lr_scale <= 0:
+        parser.error("--curriculum, --own-frames-ramp, --change-weight, --object-weight, --free-bits, "
+                     "--flow-weight and --carry-weight must be >= 0, --val-samples >= 1, --transport-lr-scale > 0")
     if args.steps < 1 or args.batch_size < 1 or args.context < 1 or args.horizon < 1:
         parser.error("--steps, --batch-size, --context and --horizon must be at least 1")
 

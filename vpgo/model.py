@@ -7,8 +7,8 @@ state, the semantic element label and the actions' running sum (``action_offsets
 and the decoder (mirroring the encoder, with
 skip connections from the last context frame, or with ``skips="latest"`` from the
 frame fed in, predicted ones included) outputs x_t through a sigmoid. With
-``transport``, x_t is composited per pixel from that generated image, the frame fed in
-and the frame fed in moved by one predicted translation (pixel transport after Finn et
+``transport``, x_t is composited per pixel from that generated image, the last true frame
+and that frame moved by the predicted translations summed (pixel transport after Finn et
 al.), so that what the gripper carries can move with it.
 
 z_t is spatial: (z_channels, 3, 4). The posterior q(z_t | x_{0:t}) is a ConvLSTM over
@@ -38,6 +38,7 @@ TRANSPORT_PIXELS = 8.0  # the translation's bound per step (pixels at 48x64): th
 # 3.5 % copied, 96.5 % generated, so weights trained without transport fine-tune from
 # nearly their own predictions.
 TRANSPORT_MASK_BIAS = -4.0
+MOTION_DIMS = 3  # the action's (dx, dy, dz), which move what the gripper holds
 # The running sum of (dx, dy, dz, dyaw) is divided by this before encoding (m, m, m, rad):
 # about the workspace's half-width and a quarter turn.
 OFFSET_SCALE = (0.1, 0.1, 0.1, 1.5)
@@ -70,7 +71,7 @@ class VPGOConfig:
     # Decoder skips from the last context frame (SVG's; the static scene is easy to copy) or
     # from the latest frame fed in (in rollouts the model's own prediction).
     skips: str = "last_context"
-    transport: bool = False  # composite each frame with the fed-in frame, as it is and moved
+    transport: bool = False  # composite each frame with the last true frame, as it is and moved
 
     def __post_init__(self):
         if self.skips not in SKIPS:
@@ -139,11 +140,13 @@ class Decoder(nn.Module):
         self.transport = (Transport(in_channels * cfg.latent_size[0] * cfg.latent_size[1], cin,
                                     encoder.channels[0], cfg.groups) if cfg.transport else None)
 
-    def forward(self, h: torch.Tensor, skips: list[torch.Tensor], fed: torch.Tensor | None = None,
-                fed_features: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
+    def forward(self, h: torch.Tensor, skips: list[torch.Tensor], action: torch.Tensor | None = None,
+                anchor: torch.Tensor | None = None, anchor_features: torch.Tensor | None = None,
+                displacement: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
         """The frame from predictor features ``h`` (B, C, 3, 4); with transport it is composited
-        from ``fed`` (B, 3, H, W), the frame fed in, and ``fed_features``, the encoder's first-block
-        features of it, and the transport's outputs are returned too (else None)."""
+        from ``anchor`` (B, 3, H, W), the last true frame, moved by ``displacement`` (B, 2) plus this
+        step's translation, which reads the scaled ``action`` (B, A), with ``anchor_features``, the encoder's first-block features of it, and
+        the transport's outputs are returned too (else None)."""
         state = h
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
@@ -153,40 +156,52 @@ class Decoder(nn.Module):
         generated = torch.sigmoid(self.out(h))
         if self.transport is None:
             return generated, None
-        return self.transport(state, h, generated, fed, fed_features)
+        return self.transport(state, action, h, generated, anchor, anchor_features, displacement)
 
 
 class Transport(nn.Module):
     """Pixel transport: what the gripper carries is moved, not redrawn from the 3x4 code.
 
     A carried object moves with the gripper, by what the action commands, so one translation
-    per frame is read from the predictor's state: ``translation`` (x, y), in pixels at the
-    image size and at most ``TRANSPORT_PIXELS``, from each pixel back to where its content
-    was in the frame fed in (``warp``'s flow). Each pixel then blends three sources by a
-    softmax over logits from the decoder's last features and those of the frame fed in: the
-    generated image, the frame fed in as it is (the still scene) and the frame fed in moved
-    by the translation (``carried``, its weight). Both heads start with zero weights: no motion, and
-    the two copies at ``TRANSPORT_MASK_BIAS`` each against the generated image.
+    per frame is read from the predictor's state (x, y; pixels at the image size, at most
+    ``TRANSPORT_PIXELS``), and their sum since the anchor is the ``displacement`` from each
+    pixel back to where its content was in the anchor (``warp``'s flow). The anchor is the
+    last true frame: the one fed in within the context, the last context frame after it. Moving
+    a true frame by the summed motion keeps the object sharp over a long rollout, where moving
+    each prediction again by a step would blur it once per step. Each pixel blends three
+    sources by a softmax over logits from the decoder's last features and the anchor's first-
+    block features, as they are and moved: the generated image, the anchor as it is (the still
+    scene) and the anchor moved (``carried``, its weight). Both heads start with zero weights:
+    no motion, and the two copies at ``TRANSPORT_MASK_BIAS`` each against the generated image.
     """
 
-    def __init__(self, state_size: int, channels: int, fed_channels: int, groups: int):
+    def __init__(self, state_size: int, channels: int, anchor_channels: int, groups: int):
         super().__init__()
-        self.translation = nn.Linear(state_size, 2)
-        self.sources = nn.Sequential(_conv(channels + fed_channels, channels, groups),
+        self.translation = nn.Linear(state_size, 2 * (MOTION_DIMS + 1))
+        self.sources = nn.Sequential(_conv(channels + 2 * anchor_channels, channels, groups),
                                      nn.Conv2d(channels, 3, 3, padding=1))
         for layer in (self.translation, self.sources[-1]):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
-        with torch.no_grad():  # logits of (generated, as fed, moved)
+        with torch.no_grad():  # logits of (generated, anchor as it is, moved)
             self.sources[-1].bias[1:] = TRANSPORT_MASK_BIAS
 
-    def forward(self, state: torch.Tensor, features: torch.Tensor, generated: torch.Tensor, fed: torch.Tensor,
-                fed_features: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        translation = TRANSPORT_PIXELS * torch.tanh(self.translation(state.flatten(1)))
-        weights = torch.softmax(self.sources(torch.cat([features, fed_features], 1)), dim=1)
-        moved = warp(fed, translation[:, :, None, None].expand(-1, -1, *fed.shape[-2:]))
-        frame = weights[:, :1] * generated + weights[:, 1:2] * fed + weights[:, 2:] * moved
-        return frame, {"translation": translation, "carried": weights[:, 2]}
+    def forward(self, state: torch.Tensor, action: torch.Tensor, features: torch.Tensor, generated: torch.Tensor,
+                anchor: torch.Tensor, anchor_features: torch.Tensor,
+                displacement: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """``action`` (B, A): the step's, divided by its scale; ``displacement`` (B, 2): the sum of
+        the translations since the anchor, before this step's."""
+        # A carried object's image motion is about linear in the commanded (dx, dy, dz), with a
+        # gain that depends on where it is and whether it is held: the state gives that gain.
+        gain = self.translation(state.flatten(1)).view(-1, 2, MOTION_DIMS + 1)
+        motion = torch.cat([action[:, :MOTION_DIMS], torch.ones_like(action[:, :1])], 1)
+        translation = TRANSPORT_PIXELS * torch.tanh((gain @ motion[:, :, None])[..., 0])
+        displacement = displacement + translation
+        field = displacement[:, :, None, None].expand(-1, -1, *anchor.shape[-2:])
+        moved, moved_features = warp(anchor, field), warp(anchor_features, field)
+        weights = torch.softmax(self.sources(torch.cat([features, anchor_features, moved_features], 1)), dim=1)
+        frame = weights[:, :1] * generated + weights[:, 1:2] * anchor + weights[:, 2:] * moved
+        return frame, {"translation": translation, "displacement": displacement, "carried": weights[:, 2]}
 
 
 def warp(image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
@@ -299,8 +314,9 @@ class VPGO(nn.Module):
         """Pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A).
 
         Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, ``kl``
-        (B, T-1), KL(q || p) summed over z per step, and with transport ``translation``
-        (B, T-1, 2), each step's (x, y) in pixels, and ``carried`` (B, T-1, H, W), its weight.
+        (B, T-1), KL(q || p) summed over z per step, and with transport ``translation`` and
+        ``displacement`` (B, T-1, 2), each step's (x, y) in pixels and their sum back to the
+        anchor, and ``carried`` (B, T-1, H, W), the moved anchor's weight.
         After the context each sequence is fed, with probability ``own_frames`` per step, the
         model's own last prediction instead of the true frame (scheduled sampling; no gradient
         flows through the fed-back frame), else the true one (teacher forcing, SVG-LP's).
@@ -315,16 +331,16 @@ class VPGO(nn.Module):
         offsets = self._offsets(actions)
         for step in range(1, t):
             h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
-            fed = images[:, step - 1] if self.cfg.transport else None  # only transport reads the frame itself
             if step > context and own_frames > 0:
                 own = (torch.rand(b, device=images.device) < own_frames).view(b, 1, 1, 1)
                 h_own, skips_own = self.encoder(frames[-1].detach())
                 h_prev = torch.where(own, h_own, h_prev)
                 fed_skips = [torch.where(own, o, s) for o, s in zip(skips_own, fed_skips)]
-                if fed is not None:
-                    fed = torch.where(own, frames[-1].detach().to(fed.dtype), fed)
             if step <= context or self.cfg.skips == "latest":
                 skips = fed_skips
+            if step <= context:  # the anchor: the last true frame the step may see
+                anchor, anchor_features = images[:, step - 1], skips_all[0][:, step - 1]
+                displacement = images.new_zeros(b, 2)
             conditioning = self._conditioning(actions[:, step - 1], None if states is None else states[:, step - 1],
                                               None if labels is None else labels[:, step - 1],
                                               None if offsets is None else offsets[:, step - 1])
@@ -332,9 +348,12 @@ class VPGO(nn.Module):
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
-            frame, transport = self.decoder(h, skips, fed, fed_skips[0])
+            frame, transport = self.decoder(h, skips, actions[:, step - 1] / self.action_scale, anchor,
+                                            anchor_features, displacement)
             frames.append(frame)
             transports.append(transport)
+            if transport is not None:
+                displacement = transport["displacement"]
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
         out = {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
@@ -362,7 +381,8 @@ class VPGO(nn.Module):
         encoded = encoded.view(b * samples, c, *encoded.shape[1:])
         skips = [s.view(b * samples, c, *s.shape[1:])[:, -1] for s in skips]
         prior_state, pred_states = None, [None, None]
-        h_prev, outputs, fed, fed_skips = encoded[:, 0], [], frames[:, -1], skips
+        h_prev, outputs, anchor, displacement = encoded[:, 0], [], frames[:, -1], frames.new_zeros(b * samples, 2)
+        anchor_features = skips[0]
         offsets = self._offsets(actions)
         for step in range(1, c + horizon):
             state = None if states is None else states[:, min(step - 1, c - 1)]
@@ -375,9 +395,11 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
-            frame, _ = self.decoder(h, skips, fed, fed_skips[0])
+            frame, transport = self.decoder(h, skips, actions[:, step - 1] / self.action_scale, anchor,
+                                            anchor_features, displacement)
             outputs.append(frame)
-            fed = frame
+            if transport is not None:
+                displacement = transport["displacement"]
             h_prev, fed_skips = self.encoder(frame)
             if self.cfg.skips == "latest":
                 skips = fed_skips

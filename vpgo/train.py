@@ -19,13 +19,11 @@ weight); ``object_weight`` (pixels of the objects that move in the window, from 
 episodes' segmentation, weigh that much more again: the carried object covers 0.5-1.9 %
 of a frame, the arm ten times more); ``free_bits`` (nats per frame: the KL of a step
 counts at least this much, so the latent is not pushed to carry nothing); the model's
-``skips``; ``flow_weight`` (with ``transport``: plus this weight times the L1 error, in
-pixels, of the transport's translation against the simulator's object motion at the pixels
-where the episodes' segmentation shows a moving object; a warp's gradient alone reaches
-about a pixel, so an unsupervised transport learns to copy the still scene instead of
-carrying. The blend stays the reconstruction's to learn: taught to use the moved frame at
-moving object pixels too, it dragged the heap along in rollouts, 21.2 dB on validation
-against 22.2).
+``skips``; ``flow_weight`` and ``carry_weight`` (with ``transport``: plus these weights times
+the L1 error, in pixels, of each step's translation against the simulator's object motion,
+and the blend's error as a classifier of displaced object pixels, ``transport_terms``; a
+warp's gradient alone reaches about a pixel, so an unsupervised transport learns to copy the
+still scene instead of carrying).
 """
 
 from __future__ import annotations
@@ -94,6 +92,7 @@ class TrainConfig:
     object_weight: float = 0.0  # extra L1 weight of the moving objects' pixels (needs segmented episodes)
     free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
     flow_weight: float = 0.0  # weight of the transport translation's error at moving object pixels (needs transport)
+    carry_weight: float = 0.0  # weight of the blend's classification of carried against still pixels (needs transport)
     val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
     progress: bool = True
@@ -195,16 +194,40 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     penalised = kl_per_frame.clamp(min=cfg.free_bits).mean() / target[0, 0].numel()
     terms = {"loss": reconstruction + cfg.beta * penalised, "l1": plain, "kl": kl,
              "kl_nats_per_frame": kl_per_frame.mean()}
-    if cfg.flow_weight:
-        true_flow = batch["object_flow"][:, : length - 1].nan_to_num()  # NaN where no object is seen
-        moving = true_flow.norm(dim=2) > FLOWING
-        if moving.any():
-            translation = out["translation"].float()[..., None, None]
-            terms["flow_px"] = (translation - true_flow).abs().sum(2)[moving].mean()
-            terms["carried_weight"] = out["carried"].float()[moving].mean().detach()  # whether the blend uses it
-        else:  # no object moves in this batch: no term
-            terms["flow_px"] = terms["carried_weight"] = out["translation"].sum() * 0
-        terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"]
+    if cfg.flow_weight or cfg.carry_weight:
+        terms.update(transport_terms(out, batch))
+        terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"] + cfg.carry_weight * terms["carry_nll"]
+    return terms
+
+
+def transport_terms(out: dict, batch: dict) -> dict[str, torch.Tensor]:
+    """``flow_px``: the L1 error (pixels) of the transport's translation against each frame's mean
+    flow of the object pixels that move in the step (zero in frames where objects are seen and
+    none moves); ``carry_nll``: the negative log-likelihood of the moved anchor's weight as a
+    classifier of the pixels of objects displaced since the anchor (carried) against all others,
+    each class's mean; ``carried_weight``: its mean on carried pixels. Zero where the batch has
+    no such pixels or frames.
+
+    The translations are summed into the displacement, so every step's is taught, still ones
+    included: taught only where objects move, the sum drifted to 18.5 pixels off where no
+    motion is 10.0 (100 steps). The step's translation is taught, not the sum: a sum's error
+    grows with each step's, and taught directly it swung by more than the motion itself (10-14
+    pixels off against 8, 90 steps). The others include the arm: taught only on pixels equal to
+    the anchor, the blend moved the anchor over the arm too."""
+    steps = out["translation"].shape[1]
+    flow = batch["object_flow"][:, :steps]  # NaN where no object is seen
+    seen = flow[:, :, 0].isfinite().flatten(2).any(2)  # (B, T - 1): frames where the segmentation shows objects
+    moving = flow.nan_to_num().norm(dim=2, keepdim=True) > FLOWING
+    mean_flow = (flow.nan_to_num() * moving).sum((3, 4)) / moving.sum((3, 4)).clamp(min=1)  # (B, T - 1, 2)
+    displaced = batch["object_displacement"][:, :steps].nan_to_num().norm(dim=2) > FLOWING
+    carried = out["carried"].float().clamp(1e-4, 1 - 1e-4)
+    zero = out["translation"].sum() * 0
+    terms = {"flow_px": zero, "carry_nll": -torch.log1p(-carried)[~displaced].mean(), "carried_weight": zero}
+    if seen.any():
+        terms["flow_px"] = (out["translation"].float() - mean_flow).abs().sum(2)[seen].mean()
+    if displaced.any():
+        terms["carry_nll"] = terms["carry_nll"] - torch.log(carried)[displaced].mean()
+        terms["carried_weight"] = carried[displaced].mean().detach()
     return terms
 
 
@@ -286,11 +309,11 @@ def setup(cfg: TrainConfig) -> TrainingState:
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     model_cfg = cfg.model_config()
-    if cfg.flow_weight and not model_cfg.transport:
-        raise ValueError("--flow-weight supervises pixel transport's flow: add --transport")
+    if (cfg.flow_weight or cfg.carry_weight) and not model_cfg.transport:
+        raise ValueError("--flow-weight and --carry-weight supervise pixel transport: add --transport")
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
-                               cache=cfg.cache, object_masks=cfg.object_weight > 0, object_flow=cfg.flow_weight > 0,
+                               cache=cfg.cache, object_masks=cfg.object_weight > 0, object_flow=cfg.flow_weight + cfg.carry_weight > 0,
                                starts=cfg.windows,
                                lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,

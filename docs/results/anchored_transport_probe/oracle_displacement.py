@@ -1,0 +1,71 @@
+"""How much the anchored transport could give if its displacement were right: rollouts from the
+prior's mean on validation windows of whole actions, as the model predicts them and with each
+step's displacement replaced by the simulator's (the mean over the pixels of objects displaced a
+pixel or more since the anchor; zero where none is), PSNR inside the moved objects' masks over
+the frames where an object is displaced and at the last frame, against copy-last-frame.
+
+    python docs/results/anchored_transport_probe/oracle_displacement.py CHECKPOINT DATA [WINDOWS]
+"""
+
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import torch  # noqa: E402
+
+from collect.dataset import EpisodeDataset  # noqa: E402
+from vpgo.checkpoint import model_from_checkpoint  # noqa: E402
+from vpgo.metrics.frame import masked_psnr, psnr  # noqa: E402
+
+
+def true_displacements(item: dict) -> torch.Tensor:
+    """(T - 1, 2): each frame's mean displacement back to the anchor over displaced object pixels."""
+    true = item["object_displacement"].nan_to_num()
+    displaced = (true.norm(dim=1, keepdim=True) > 1.0).float()
+    return (true * displaced).sum((2, 3)) / displaced.sum((2, 3)).clamp(min=1)
+
+
+def oracle_rollout(model, item: dict) -> torch.Tensor:
+    """The rollout with the transport's displacement set to the true one at every step."""
+    transport, original = model.decoder.transport, model.decoder.transport.forward
+    wanted = iter(true_displacements(item)[1:])  # predicted frames 2.. (frame 1 is context)
+
+    def forward(state, action, features, generated, anchor, anchor_features, displacement):
+        target = next(wanted)[None].expand(len(state), 2)
+        translation = original(state, action, features, generated, anchor, anchor_features, displacement)[1]
+        return original(state, action, features, generated, anchor, anchor_features,
+                        target - translation["translation"])
+
+    transport.forward = forward
+    try:
+        return model.predict(item["images"][None, :2], item["actions"][None], temperature=0)[0, 0]
+    finally:
+        transport.forward = original
+
+
+def main(checkpoint: str, data: str, count: int = 16) -> None:
+    model = model_from_checkpoint(checkpoint).eval()
+    windows = EpisodeDataset([data], "val", 2, 43, model.cfg.image_size, object_flow=True, starts="action")
+    scores: dict[str, list[torch.Tensor]] = {}
+    torch.manual_seed(0)
+    with torch.no_grad():
+        for index in range(min(count, len(windows))):
+            item = windows[index]
+            truth, mask = item["images"][2:], item["object_mask"][2:]
+            displaced = (item["object_displacement"][1:].nan_to_num().norm(dim=1) > 1.0).flatten(1).any(1)
+            rollouts = {"copy last frame": item["images"][1:2].expand_as(truth),
+                        "model": model.predict(item["images"][None, :2], item["actions"][None], temperature=0)[0, 0]}
+            if model.cfg.transport:
+                rollouts["model, true displacement"] = oracle_rollout(model, item)
+            for name, frames in rollouts.items():
+                obj = masked_psnr(frames, truth, mask)
+                scores.setdefault(f"{name}: object, displaced frames", []).append(obj[displaced & obj.isfinite()])
+                scores.setdefault(f"{name}: object, last frame", []).append(obj[-1:][obj[-1:].isfinite()])
+                scores.setdefault(f"{name}: whole frame", []).append(psnr(frames, truth))
+    for name, values in scores.items():
+        print(f"{name}: {torch.cat(values).mean():.2f} dB")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2], *map(int, sys.argv[3:4]))
