@@ -1,8 +1,9 @@
 """How much the anchored transport could give if its displacement were right: rollouts from the
-prior's mean on validation windows of whole actions, as the model predicts them and with each
+prior's mean on validation windows of whole actions, as the model predicts them, with each
 step's displacement replaced by the simulator's (the mean over the pixels of objects displaced a
-pixel or more since the anchor; zero where none is), PSNR inside the moved objects' masks over
-the frames where an object is displaced and at the last frame, against copy-last-frame.
+pixel or more since the anchor; zero where none is), and replaced by the commanded gripper
+path's (``geometric_displacement.py``), PSNR inside the moved objects' masks over the frames
+where an object is displaced and at the last frame, against copy-last-frame.
 
     python docs/results/anchored_transport_probe/oracle_displacement.py CHECKPOINT DATA [WINDOWS]
 """
@@ -12,11 +13,13 @@ import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from collect.dataset import EpisodeDataset  # noqa: E402
 from vpgo.checkpoint import model_from_checkpoint  # noqa: E402
 from vpgo.metrics.frame import masked_psnr, psnr  # noqa: E402
+from geometric_displacement import camera_of, held_displacement  # noqa: E402  (this folder)
 
 
 def true_displacements(item: dict) -> torch.Tensor:
@@ -26,10 +29,18 @@ def true_displacements(item: dict) -> torch.Tensor:
     return (true * displaced).sum((2, 3)) / displaced.sum((2, 3)).clamp(min=1)
 
 
-def oracle_rollout(model, item: dict) -> torch.Tensor:
-    """The rollout with the transport's displacement set to the true one at every step."""
+def commanded_displacements(item: dict, path) -> torch.Tensor:
+    """(T - 1, 2): minus the commanded gripper path's image motion over holding steps since the anchor."""
+    states, actions = item["states"].numpy(), item["actions"].numpy()
+    commanded = np.concatenate([states[:2, :3], states[1, :3] + np.cumsum(actions[1:, :3], axis=0)])
+    project = camera_of(path, tuple(item["images"].shape[-2:]))
+    return torch.from_numpy(held_displacement(project(commanded), item["labels"].numpy(), 2)).float()
+
+
+def rollout_with(model, item: dict, displacements: torch.Tensor) -> torch.Tensor:
+    """The rollout with the transport's displacement set to ``displacements`` (T - 1, 2) at every step."""
     transport, original = model.decoder.transport, model.decoder.transport.forward
-    wanted = iter(true_displacements(item)[1:])  # predicted frames 2.. (frame 1 is context)
+    wanted = iter(displacements[1:])  # predicted frames 2.. (frame 1 is context)
 
     def forward(state, action, features, generated, anchor, anchor_features, displacement):
         target = next(wanted)[None].expand(len(state), 2)
@@ -57,7 +68,10 @@ def main(checkpoint: str, data: str, count: int = 16) -> None:
             rollouts = {"copy last frame": item["images"][1:2].expand_as(truth),
                         "model": model.predict(item["images"][None, :2], item["actions"][None], temperature=0)[0, 0]}
             if model.cfg.transport:
-                rollouts["model, true displacement"] = oracle_rollout(model, item)
+                rollouts["model, true displacement"] = rollout_with(model, item, true_displacements(item))
+                path = windows.episodes[windows.windows[index][0]].path
+                rollouts["model, commanded path's displacement"] = rollout_with(
+                    model, item, commanded_displacements(item, path))
             for name, frames in rollouts.items():
                 obj = masked_psnr(frames, truth, mask)
                 scores.setdefault(f"{name}: object, displaced frames", []).append(obj[displaced & obj.isfinite()])
