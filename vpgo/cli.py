@@ -114,7 +114,7 @@ def train_main(argv: list[str] | None = None) -> None:
     long.add_argument("--flow-weight", type=float, default=default["flow_weight"],
                       help="with --transport: weight of its translation's error (pixels) against the objects' true motion")
     long.add_argument("--carry-weight", type=float, default=default["carry_weight"],
-                      help="with --transport: weight of its blend's classification of carried against still pixels")
+                      help="with --transport: weight of its blend's classification of displaced object pixels")
     long.add_argument("--action-offsets", action="store_true",
                       help="also condition on the actions' running sum: where the arm was sent")
     long.add_argument("--val-samples", type=int, default=default["val_samples"],

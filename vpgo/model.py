@@ -144,9 +144,10 @@ class Decoder(nn.Module):
                 anchor: torch.Tensor | None = None, anchor_features: torch.Tensor | None = None,
                 displacement: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
         """The frame from predictor features ``h`` (B, C, 3, 4); with transport it is composited
-        from ``anchor`` (B, 3, H, W), the last true frame, moved by ``displacement`` (B, 2) plus this
-        step's translation, which reads the scaled ``action`` (B, A), with ``anchor_features``, the encoder's first-block features of it, and
-        the transport's outputs are returned too (else None)."""
+        from ``anchor`` (B, 3, H, W), the last true frame, and ``anchor_features``, the encoder's
+        first-block features of it, moved by ``displacement`` (B, 2) plus this step's translation,
+        which reads the scaled ``action`` (B, A); the transport's outputs are returned too (else
+        None)."""
         state = h
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
@@ -162,11 +163,11 @@ class Decoder(nn.Module):
 class Transport(nn.Module):
     """Pixel transport: what the gripper carries is moved, not redrawn from the 3x4 code.
 
-    A carried object moves with the gripper, by what the action commands, so one translation
-    per frame is read from the predictor's state (x, y; pixels at the image size, at most
-    ``TRANSPORT_PIXELS``), and their sum since the anchor is the ``displacement`` from each
-    pixel back to where its content was in the anchor (``warp``'s flow). The anchor is the
-    last true frame: the one fed in within the context, the last context frame after it. Moving
+    A carried object moves with the gripper, by what the action commands, so each frame's
+    translation (x, y; pixels at the image size, at most ``TRANSPORT_PIXELS``) is a gain read
+    from the predictor's state times the action, and their sum since the anchor is the
+    ``displacement`` from each pixel back to where its content was in the anchor (``warp``'s
+    flow). The anchor is the last true frame: the one fed in within the context, the last context frame after it. Moving
     a true frame by the summed motion keeps the object sharp over a long rollout, where moving
     each prediction again by a step would blur it once per step. Each pixel blends three
     sources by a softmax over logits from the decoder's last features and the anchor's first-

@@ -313,8 +313,8 @@ def setup(cfg: TrainConfig) -> TrainingState:
         raise ValueError("--flow-weight and --carry-weight supervise pixel transport: add --transport")
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
-                               cache=cfg.cache, object_masks=cfg.object_weight > 0, object_flow=cfg.flow_weight + cfg.carry_weight > 0,
-                               starts=cfg.windows,
+                               cache=cfg.cache, object_masks=cfg.object_weight > 0,
+                               object_flow=cfg.flow_weight + cfg.carry_weight > 0, starts=cfg.windows,
                                lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
                              object_masks=True, starts=cfg.windows, lerobot=cfg.lerobot)
