@@ -356,6 +356,10 @@ def test_flow_and_carry_weights_teach_the_transport_the_carried_objects_motion(e
         optimizer.step()
     after = loss_terms(model, carried, taught)
     assert after["flow_px"] < 0.5 and after["carried_weight"] > 3 * terms["carried"]["carried_weight"]
+    # Where objects are seen and none moves, the translation is taught zero: the learned (2, -1) is its error.
+    still = {**carried, "object_flow": carried["object_flow"].clamp(max=0.0) * 0}
+    torch.manual_seed(0)
+    assert loss_terms(model, still, taught)["flow_px"].item() == pytest.approx(3.0, abs=0.5)
     # Training reads the flow from the episodes' segmentation; without transport there is no flow to teach.
     metrics = train(replace(taught, steps=2, batch_size=1, windows="action", horizon=20))
     assert math.isfinite(metrics["flow_px"]) and math.isfinite(metrics["carry_nll"])
