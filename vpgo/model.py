@@ -293,7 +293,7 @@ class VPGO(nn.Module):
         return actions[..., : len(OFFSET_SCALE)].cumsum(1) if self.cfg.action_offsets else None
 
     def _conditioning(self, action, state, label, offset) -> list[torch.Tensor]:
-        parts = [self._map(self.action_encoder, action / self.action_scale)]
+        parts = [self._map(self.action_encoder, action)]  # already divided by action_scale
         if self.cfg.use_state:
             parts.append(self._map(self.state_encoder, state))
         if self.cfg.use_labels:
@@ -329,7 +329,7 @@ class VPGO(nn.Module):
         post_state = prior_state = None
         pred_states = [None, None]
         frames, kls, transports = [], [], []
-        offsets = self._offsets(actions)
+        offsets, scaled = self._offsets(actions), actions / self.action_scale
         for step in range(1, t):
             h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
             if step > context and own_frames > 0:
@@ -342,14 +342,14 @@ class VPGO(nn.Module):
             if step <= context:  # the anchor: the last true frame the step may see
                 anchor, anchor_features = images[:, step - 1], skips_all[0][:, step - 1]
                 displacement = images.new_zeros(b, 2)
-            conditioning = self._conditioning(actions[:, step - 1], None if states is None else states[:, step - 1],
+            conditioning = self._conditioning(scaled[:, step - 1], None if states is None else states[:, step - 1],
                                               None if labels is None else labels[:, step - 1],
                                               None if offsets is None else offsets[:, step - 1])
             mu_q, logvar_q, post_state = self.posterior(torch.cat([encoded[:, step], conditioning[0]], 1), post_state)
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
-            frame, transport = self.decoder(h, skips, actions[:, step - 1] / self.action_scale, anchor,
+            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor,
                                             anchor_features, displacement)
             frames.append(frame)
             transports.append(transport)
@@ -384,19 +384,19 @@ class VPGO(nn.Module):
         prior_state, pred_states = None, [None, None]
         h_prev, outputs, anchor, displacement = encoded[:, 0], [], frames[:, -1], frames.new_zeros(b * samples, 2)
         anchor_features = skips[0]
-        offsets = self._offsets(actions)
+        offsets, scaled = self._offsets(actions), actions / self.action_scale
         for step in range(1, c + horizon):
             state = None if states is None else states[:, min(step - 1, c - 1)]
             label = None if labels is None else labels[:, step - 1]
             offset = None if offsets is None else offsets[:, step - 1]
-            conditioning = self._conditioning(actions[:, step - 1], state, label, offset)
+            conditioning = self._conditioning(scaled[:, step - 1], state, label, offset)
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_p + temperature * torch.randn_like(mu_p) * torch.exp(0.5 * logvar_p)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
-            frame, transport = self.decoder(h, skips, actions[:, step - 1] / self.action_scale, anchor,
+            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor,
                                             anchor_features, displacement)
             outputs.append(frame)
             if transport is not None:

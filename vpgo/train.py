@@ -91,8 +91,8 @@ class TrainConfig:
     change_weight: float = 0.0  # extra L1 weight of pixels that differ from the last context frame
     object_weight: float = 0.0  # extra L1 weight of the moving objects' pixels (needs segmented episodes)
     free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
-    flow_weight: float = 0.0  # weight of the transport translation's error at moving object pixels (needs transport)
-    carry_weight: float = 0.0  # weight of the blend's classification of carried against still pixels (needs transport)
+    flow_weight: float = 0.0  # weight of the transport translation's error against the objects' flow (needs transport)
+    carry_weight: float = 0.0  # weight of the blend's classification of displaced object pixels (needs transport)
     val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
     progress: bool = True
@@ -217,8 +217,9 @@ def transport_terms(out: dict, batch: dict) -> dict[str, torch.Tensor]:
     steps = out["translation"].shape[1]
     flow = batch["object_flow"][:, :steps]  # NaN where no object is seen
     seen = flow[:, :, 0].isfinite().flatten(2).any(2)  # (B, T - 1): frames where the segmentation shows objects
-    moving = flow.nan_to_num().norm(dim=2, keepdim=True) > FLOWING
-    mean_flow = (flow.nan_to_num() * moving).sum((3, 4)) / moving.sum((3, 4)).clamp(min=1)  # (B, T - 1, 2)
+    flow = flow.nan_to_num()
+    moving = flow.norm(dim=2, keepdim=True) > FLOWING
+    mean_flow = (flow * moving).sum((3, 4)) / moving.sum((3, 4)).clamp(min=1)  # (B, T - 1, 2)
     displaced = batch["object_displacement"][:, :steps].nan_to_num().norm(dim=2) > FLOWING
     carried = out["carried"].float().clamp(1e-4, 1 - 1e-4)
     zero = out["translation"].sum() * 0
