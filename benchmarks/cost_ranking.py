@@ -103,7 +103,8 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates
         rest = SemanticActionType(central.kind.name, central.kind.elements[names.index("lift") + 1:])
         start = lambda: execute_until(env, goal["seed"], central, "lift")  # noqa: E731
     movements = [elementary_movements(env, replace(a, kind=rest)) for a in semantic]
-    predicted = mpc.imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch(movements))
+    predicted = mpc.imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch(movements),
+                                         env.ee_state())
     encoder = model.encoder
     predicted_costs = {kind: goal_cost(predicted, mpc.goal, kind, cfg.final_weight, encoder).numpy() for kind in COSTS}
     rows = []

@@ -93,9 +93,11 @@ def optimiser_budgets(env, model, goal_path: Path, goal: dict, cfg: MPCConfig, b
     """CEM and iCEM on the first planning problem of a task: predicted cost reached per budget."""
     mpc = VisualMPC(env, model, read_goal_image(goal_path, env.config.image_size), cfg)
     frames, actions = start_episode(env, goal["seed"])
+    state = env.ee_state()
 
     def score(candidates):
-        return mpc.cost(mpc.imagination.rollouts(np.stack(frames), np.stack(actions), mpc.expand(candidates))).numpy()
+        predicted = mpc.imagination.rollouts(np.stack(frames), np.stack(actions), mpc.expand(candidates), state)
+        return mpc.cost(predicted).numpy()
 
     mean, std = mpc.initial_distribution()
     rows = []

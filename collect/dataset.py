@@ -40,7 +40,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from collect.episode_file import EpisodeFileError, episode_length, open_episode, read_frames, read_segmentation
+from collect.episode_file import (EpisodeFileError, episode_length, open_episode, read_camera, read_frames,
+                                  read_segmentation)
 from collect.lerobot import LeRobotEpisode, LeRobotFolder, LeRobotKeys, is_lerobot_folder
 from sim.camera import CameraIntrinsics, project_points
 
@@ -172,6 +173,19 @@ class EpisodeDataset(Dataset):
             self._handles[path] = open_episode(path)
         return self._handles[path]
 
+    def camera(self) -> tuple[CameraIntrinsics, np.ndarray, np.ndarray]:
+        """The one camera all episodes were recorded with, at the image size (``read_camera``'s);
+        an error naming the first file that lacks it or has another."""
+        if not self.episodes:
+            raise ValueError("no episodes, so no camera")
+        first = None
+        for info in self.episodes:
+            camera = read_camera(self._file(info.path), info.path, self.image_size)
+            first = first or camera
+            if camera[0] != first[0] or not (np.allclose(camera[1], first[1]) and np.allclose(camera[2], first[2])):
+                raise EpisodeFileError(info.path, f"recorded with another camera than {self.episodes[0].path}")
+        return first
+
     def _read(self, info: EpisodeInfo, start: int, stop: int) -> dict[str, np.ndarray]:
         if info.lerobot is not None:
             folder, episode = info.lerobot
@@ -209,10 +223,7 @@ class EpisodeDataset(Dataset):
         centres = f["misc/object_positions"][start:stop]
         if not self.object_flow:
             return {"segmentation": masks, "centres": centres}
-        k, extrinsics = f["env/cam0_intrinsics"][:], f["env/cam0_extrinsics"][:]
-        sx, sy = w / stored[1], h / stored[0]  # resizing scales pixel coordinates, centres included
-        camera = CameraIntrinsics(k[0, 0] * sx, k[1, 1] * sy, k[0, 2] * sx, k[1, 2] * sy, h, w)
-        pixels = project_points(centres.reshape(-1, 3), camera, extrinsics[:3, 3], extrinsics[:3, :3])
+        pixels = project_points(centres.reshape(-1, 3), *read_camera(f, info.path, self.image_size))
         return {"segmentation": masks, "centres": centres, "centre_pixels": pixels.reshape(*centres.shape[:2], 2)}
 
     def _moved_object_mask(self, segmentation: np.ndarray, centres: np.ndarray) -> np.ndarray:

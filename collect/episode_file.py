@@ -19,6 +19,7 @@ import numpy as np
 
 from collect.episode import ELEMENT_VOCABULARY, Episode, GraspRecord
 from collect.files import SOFTWARE_VERSION, atomic_write
+from sim.camera import CameraIntrinsics
 
 FILE_VERSION = "0.1.0"
 ENCODINGS = ("png", "jpeg")
@@ -166,6 +167,20 @@ def open_episode(path: str | Path) -> h5py.File:
         raise EpisodeFileError(path, "no such file") from None
     except OSError as error:
         raise EpisodeFileError(path, f"not a readable HDF5 file ({error})") from None
+
+
+def read_camera(f: h5py.File, path: str | Path,
+                image_size: tuple[int, int]) -> tuple[CameraIntrinsics, np.ndarray, np.ndarray]:
+    """The front camera of the open episode file ``f`` (at ``path``) for its frames resized to
+    ``image_size`` (H, W): intrinsics, position (3,; m) and rotation (3, 3; the camera's axes as
+    columns), both in the world frame."""
+    if "cam0_intrinsics" not in f.get("env", {}):
+        raise EpisodeFileError(path, "no env/cam0_intrinsics: the camera it was recorded with is unknown")
+    k, extrinsics = f["env/cam0_intrinsics"][:], f["env/cam0_extrinsics"][:]
+    stored_h, stored_w = f["env/cam0_video"].attrs["shape"][:2]
+    sx, sy = image_size[1] / stored_w, image_size[0] / stored_h  # resizing scales pixel coordinates
+    camera = CameraIntrinsics(k[0, 0] * sx, k[1, 1] * sy, k[0, 2] * sx, k[1, 2] * sy, *image_size)
+    return camera, extrinsics[:3, 3], extrinsics[:3, :3]
 
 
 def read_episode(path: str | Path) -> Episode:

@@ -144,12 +144,13 @@ class VisualMPC:
 
             def score(candidates: np.ndarray) -> np.ndarray:
                 predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions),
-                                                      self.expand(candidates))
+                                                      self.expand(candidates), self.env.ee_state())
                 return self.cost(predicted).numpy()
 
             result = icem.plan(score) if icem else cem(score, mean, std, self.low, self.high, cfg.cem, rng)
             first = self.expand(result.best[None])[:, :1]
-            predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions), first)
+            predicted = self.imagination.rollouts(np.stack(trajectory.frames), np.stack(trajectory.actions), first,
+                                                  self.env.ee_state())
             trajectory.plan_seconds.append(time.perf_counter() - started)
             trajectory.rollouts.append(result.rollouts)
             self._act(trajectory, first[0, 0], _uint8(predicted[0, 0, 0]))

@@ -1,8 +1,9 @@
 """The inference API planners use, and the checks that a model fits the environment.
 
-A model is anything with ``predict(context_frames, actions, samples, temperature=) -> frames``:
-context (B, c, 3, H, W) in [0, 1], actions (B, c - 1 + horizon, A), result
-(B, samples, horizon, 3, H, W); VP-GO's :meth:`vpgo.model.VPGO.predict` is one.
+A model is anything with ``predict(context_frames, actions, samples, states=, temperature=) -> frames``:
+context (B, c, 3, H, W) in [0, 1], actions (B, c - 1 + horizon, A), the end effector's states
+at the context frames (B, c, S) or None, result (B, samples, horizon, 3, H, W); VP-GO's
+:meth:`vpgo.model.VPGO.predict` is one.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ PRECISIONS = ("bf16", "fp32")
 
 class VideoModel(Protocol):
     def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1,
-                temperature: float = 1.0) -> torch.Tensor: ...
+                states: torch.Tensor | None = None, temperature: float = 1.0) -> torch.Tensor: ...
 
 
 class ModelMismatch(ValueError):
@@ -51,10 +52,15 @@ class Imagination:
     device: str | torch.device = "cpu"
     precision: str = "bf16"  # bf16 autocast (predictions 39-42 dB from fp32's, ~1.7x faster on CPU) or fp32
 
-    def rollouts(self, frames: np.ndarray, past_actions: np.ndarray, candidates: np.ndarray) -> torch.Tensor:
+    def rollouts(self, frames: np.ndarray, past_actions: np.ndarray, candidates: np.ndarray,
+                 state: np.ndarray | None = None) -> torch.Tensor:
         """frames (>= context, H, W, 3) uint8 observed so far, past_actions (len(frames) - 1, A),
-        candidates (N, T, A) -> predicted (N, samples, T, 3, H, W) in [0, 1]."""
+        candidates (N, T, A) -> predicted (N, samples, T, 3, H, W) in [0, 1]. ``state`` (S,): the
+        end effector's at the last frame, for models that carry along the gripper's path."""
         context = torch.from_numpy(np.ascontiguousarray(frames[-self.context:])).permute(0, 3, 1, 2).float() / 255
+        # Only the last context state is known here; a model carrying along the gripper's path
+        # reads its path from that one on.
+        states = None if state is None else torch.as_tensor(state, dtype=torch.float32).expand(self.context, -1)
         past = np.asarray(past_actions[len(past_actions) - (self.context - 1):], np.float32)
         past = np.broadcast_to(past, (len(candidates), *past.shape)) if len(past) else \
             np.zeros((len(candidates), 0, candidates.shape[-1]), np.float32)
@@ -66,6 +72,8 @@ class Imagination:
         for start in range(0, len(candidates), self.chunk):
             batch = actions[start: start + self.chunk].to(self.device)
             ctx = context[None].expand(len(batch), -1, -1, -1, -1).to(self.device)
+            known = None if states is None else states[None].expand(len(batch), -1, -1).to(self.device)
             with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
-                out.append(self.model.predict(ctx, batch, self.samples, temperature=self.temperature).float().cpu())
+                predicted = self.model.predict(ctx, batch, self.samples, known, temperature=self.temperature)
+            out.append(predicted.float().cpu())
         return torch.cat(out)

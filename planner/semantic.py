@@ -185,7 +185,8 @@ class SemanticPlanner:
                 thetas = mean + std * rng.standard_normal(thetas.shape)
             actions = [make(theta) for theta in thetas]
             movements = [elementary_movements(env, replace(a, kind=remaining)) for a in actions]
-            predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements))
+            predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements),
+                                                  env.ee_state())
             costs = self.cost(predicted).numpy()
             rollouts += len(thetas)
             order = np.argsort(costs)

@@ -1,3 +1,4 @@
+import shutil
 import warnings
 from pathlib import Path
 
@@ -137,6 +138,27 @@ def test_reads_robonet_files(tmp_path, encoding):
     assert item["actions"].shape == (11, 5)
     np.testing.assert_allclose(item["actions"][:, 4].numpy(), states[2:13, -1], atol=1e-6)  # gripper from s[t+1]
     assert torch.all(item["labels"] == -1)
+
+
+def test_the_camera_is_the_episodes_one_at_the_image_size(tmp_path, episode_dir):
+    from sim.camera import project_points
+
+    files = sorted(episode_dir.glob("*.hdf5"))
+    for path in files:
+        shutil.copy(path, tmp_path / path.name)
+    with h5py.File(files[0]) as f:
+        k, gripper = f["env/cam0_intrinsics"][:], f["env/state"][0, :3]
+    camera, position, rotation = EpisodeDataset([tmp_path], "all", image_size=(24, 32)).camera()
+    assert (camera.fx, camera.cx, camera.cy, camera.height) == (k[0, 0] / 2, k[0, 2] / 2, k[1, 2] / 2, 24)
+    u, v = project_points(gripper[None], camera, position, rotation)[0]
+    assert 0 < u < 32 and 0 < v < 24  # the gripper is in view
+    with h5py.File(tmp_path / files[1].name, "a") as f:
+        f["env/cam0_extrinsics"][0, 3] += 0.1
+    with pytest.raises(EpisodeFileError, match=f"{files[1].name}.*another camera"):
+        EpisodeDataset([tmp_path], "all").camera()
+    robonet_file(tmp_path / "sawyer_traj0.hdf5", "jpeg", smooth_frames(15, 48, 64))
+    with pytest.raises(EpisodeFileError, match="sawyer_traj0.hdf5.*no env/cam0_intrinsics"):
+        EpisodeDataset([tmp_path / "sawyer_traj0.hdf5"], "all").camera()
 
 
 def test_states_and_actions_of_other_sizes_map_to_five(tmp_path):

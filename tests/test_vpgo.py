@@ -282,6 +282,73 @@ def test_rollouts_move_the_last_context_frame_not_their_own_predictions():
         assert torch.allclose(frame[..., : -k], images[0, 1, :, :, k:], atol=1e-4)
 
 
+# The simulator's front camera at 48x64: (fx, fy, cx, cy), position, rotation (row-major).
+FRONT_CAMERA = (89.57, 89.57, 32.0, 24.0, 0.98, 0.0, 0.56,
+                0.0, -0.721988, 0.691905, 1.0, 0.0, 0.0, 0.0, 0.691905, 0.721988)
+
+
+def test_project_is_the_simulators_camera_projection():
+    from sim.camera import CameraIntrinsics, project_points
+    from vpgo.model import project
+
+    points = torch.rand(2, 7, 3, dtype=torch.float64) * 0.3 + torch.tensor([0.5, -0.15, 0.05], dtype=torch.float64)
+    camera = CameraIntrinsics(*FRONT_CAMERA[:4], 48, 64)
+    expected = project_points(points.view(-1, 3).numpy(), camera, FRONT_CAMERA[4:7], FRONT_CAMERA[7:])
+    assert torch.allclose(project(points, FRONT_CAMERA).view(-1, 2), torch.from_numpy(expected))
+
+
+def test_a_held_transport_carries_along_the_gripper_commanded_path():
+    from vpgo.model import project
+
+    model = VPGO(replace(CONFIGS["tiny"], transport=True, gripper_camera=FRONT_CAMERA)).eval()
+    with torch.no_grad():
+        model.decoder.transport.held.bias.fill_(50.0)  # always held
+    images, actions, states, labels = batch(1, 6)
+    states[..., :3] = torch.tensor([0.55, 0.05, 0.25])  # over the box
+    actions = actions * model.action_scale  # within the environment's bounds
+    out = model(images, actions, states, context=2)
+    assert torch.allclose(out["held"], torch.ones(1, 5))
+    # Back to the anchor: the last context position, moved by the actions from it on.
+    path = torch.cat([states[:, 1:2, :3], states[:, 1:2, :3] + actions[:, 1:, :3].cumsum(1)], 1)
+    expected = -(project(path[:, 1:], FRONT_CAMERA) - project(path[:, :1], FRONT_CAMERA))
+    assert torch.allclose(out["displacement"][:, 1:], expected, atol=1e-4)
+    with pytest.raises(ValueError, match="context states"):
+        model.predict(images[:, :2], actions)
+    assert model.predict(images[:, :2], actions, states=states[:, :2]).shape == (1, 1, 4, 3, 48, 64)
+    with pytest.raises(ValueError, match="gripper_camera is 16 numbers"):
+        replace(CONFIGS["tiny"], gripper_camera=FRONT_CAMERA)  # without transport
+
+
+def test_the_segmentation_teaches_whether_the_gripper_holds_what_moves():
+    from vpgo.train import transport_terms
+
+    model = VPGO(replace(CONFIGS["tiny"], transport=True, gripper_camera=FRONT_CAMERA))
+    images, actions, states, labels = batch(2, 5)
+    states[..., :3] = torch.tensor([0.55, 0.05, 0.25])
+    actions = actions * model.action_scale
+    motion = model._gripper_motion(states, actions, 2)  # (B, 4, 2)
+    assert motion[:, 1:].norm(dim=2).min() > 0.5  # the gripper moves after the first context frame
+    flow = torch.full((2, 4, 2, 48, 64), float("nan"))
+    flow[:, :, :, 0:20, 0:20] = 0.0  # a still object
+    flow[0, :, :, 20:30, 30:40] = -motion[0, :, :, None, None]  # the first gripper carries one
+    flow[1, :, :, 20:30, 30:40] = motion[1, :, :, None, None]  # the second's moves against it
+    data = {"images": images, "actions": actions, "states": states, "labels": labels,
+            "object_flow": flow, "object_displacement": flow}
+    gate, seen = model.decoder.transport.held, []
+    hook = gate.register_forward_hook(lambda module, args, output: seen.append(args[0].detach()))
+    out = model(images, actions, states)
+    hook.remove()
+    assert transport_terms(out, data)["held_accuracy"] == 0.5  # none held at first
+    inputs = torch.stack(seen, 1)  # (B, T - 1, state): what the gate reads, trained alone on it
+    optimizer = torch.optim.Adam(gate.parameters(), lr=0.1)
+    for _ in range(300):
+        optimizer.zero_grad()
+        out["held"] = torch.sigmoid(gate(inputs))[..., 0]
+        transport_terms(out, data)["held_nll"].backward()
+        optimizer.step()
+    assert out["held"][0, 1:].min() > 0.9 and out["held"][1, 1:].max() < 0.1
+
+
 def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tiny_checkpoint):
     from vpgo.checkpoint import load_checkpoint, load_fine_tuned
     from vpgo.model import TRANSPORT_MASK_BIAS
@@ -363,8 +430,12 @@ def test_flow_and_carry_weights_teach_the_transport_the_carried_objects_motion(e
     # Training reads the flow from the episodes' segmentation; without transport there is no flow to teach.
     metrics = train(replace(taught, steps=2, batch_size=1, windows="action", horizon=20))
     assert math.isfinite(metrics["flow_px"]) and math.isfinite(metrics["carry_nll"])
-    with pytest.raises(ValueError, match="--flow-weight and --carry-weight .* add --transport"):
+    with pytest.raises(ValueError, match="--carry-weight .* add --transport"):
         train(replace(cfg, transport=False, carry_weight=1.0))
+    # With the gripper's path, the run's model carries the episodes' camera.
+    train(replace(taught, steps=1, batch_size=1, windows="action", horizon=20, gripper_path=True))
+    camera = load_checkpoint(tmp_path / "final.pt")["model_config"]["gripper_camera"]
+    assert len(camera) == 16 and tuple(camera[2:4]) == (32.0, 24.0)
 
 
 def test_two_process_gloo_ddp(episode_dir, tmp_path):

@@ -53,16 +53,16 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
     """The model a checkpoint describes, with its weights."""
     payload = load_checkpoint(path, map_location)
     config = payload["model_config"]
-    config = VPGOConfig(**{**config, "image_size": tuple(config["image_size"]),
-                           "action_scale": tuple(config["action_scale"])})
+    config = VPGOConfig(**{**config, **{key: tuple(value) for key, value in config.items() if isinstance(value, list)}})
     model = VPGO(config)
     model.load_state_dict(payload["model"])
     return model
 
 
 # Config fields that fine-tuning may change: what the weights are applied to (decoder skips
-# from the last context frame or the latest one), or a head added that starts neutral (transport).
-FINE_TUNABLE = ("skips", "transport")
+# from the last context frame or the latest one), or a head added that starts neutral (transport,
+# and its gripper path).
+FINE_TUNABLE = ("skips", "transport", "gripper_camera")
 # Weights a fine-tuned model may have that its initial checkpoint lacks: they keep their initialisation.
 ADDED_BY_FINE_TUNING = ("decoder.transport.",)
 

@@ -38,6 +38,7 @@ TRANSPORT_PIXELS = 8.0  # the translation's bound per step (pixels at 48x64): th
 # 3.5 % copied, 96.5 % generated, so weights trained without transport fine-tune from
 # nearly their own predictions.
 TRANSPORT_MASK_BIAS = -4.0
+HELD_BIAS = -2.0  # the held gate's starting logit: rarely held, as in most steps of an episode
 MOTION_DIMS = 3  # the action's (dx, dy, dz), which move what the gripper holds
 # The running sum of (dx, dy, dz, dyaw) is divided by this before encoding (m, m, m, rad):
 # about the workspace's half-width and a quarter turn.
@@ -72,10 +73,16 @@ class VPGOConfig:
     # from the latest frame fed in (in rollouts the model's own prediction).
     skips: str = "last_context"
     transport: bool = False  # composite each frame with the last true frame, as it is and moved
+    # The training data's fixed camera, with which the transport carries along the gripper's
+    # commanded path: (fx, fy, cx, cy) in pixels at image_size, then its position (3; m) and
+    # rotation (9, row-major; its axes as columns), world frame. Empty: no such path.
+    gripper_camera: tuple[float, ...] = ()
 
     def __post_init__(self):
         if self.skips not in SKIPS:
             raise ValueError(f"skips must be one of {SKIPS}, got {self.skips!r}")
+        if self.gripper_camera and (len(self.gripper_camera) != 16 or not self.transport):
+            raise ValueError("gripper_camera is 16 numbers (fx, fy, cx, cy, position, rotation) and needs transport")
 
     @property
     def latent_size(self) -> tuple[int, int]:
@@ -138,16 +145,18 @@ class Decoder(nn.Module):
         self.blocks = nn.ModuleList(blocks)
         self.out = nn.Conv2d(cin, 3, 3, padding=1)
         self.transport = (Transport(in_channels * cfg.latent_size[0] * cfg.latent_size[1], cin,
-                                    encoder.channels[0], cfg.groups) if cfg.transport else None)
+                                    encoder.channels[0], cfg.groups, bool(cfg.gripper_camera))
+                          if cfg.transport else None)
 
     def forward(self, h: torch.Tensor, skips: list[torch.Tensor], action: torch.Tensor | None = None,
                 anchor: torch.Tensor | None = None, anchor_features: torch.Tensor | None = None,
-                displacement: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
+                displacement: torch.Tensor | None = None,
+                gripper_motion: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
         """The frame from predictor features ``h`` (B, C, 3, 4); with transport it is composited
         from ``anchor`` (B, 3, H, W), the last true frame, and ``anchor_features``, the encoder's
         first-block features of it, moved by ``displacement`` (B, 2) plus this step's translation,
-        which reads the scaled ``action`` (B, A); the transport's outputs are returned too (else
-        None)."""
+        which reads the scaled ``action`` (B, A) and the step's ``gripper_motion`` (B, 2; pixels);
+        the transport's outputs are returned too (else None)."""
         state = h
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
@@ -157,7 +166,7 @@ class Decoder(nn.Module):
         generated = torch.sigmoid(self.out(h))
         if self.transport is None:
             return generated, None
-        return self.transport(state, action, h, generated, anchor, anchor_features, displacement)
+        return self.transport(state, action, h, generated, anchor, anchor_features, displacement, gripper_motion)
 
 
 class Transport(nn.Module):
@@ -174,35 +183,60 @@ class Transport(nn.Module):
     block features, as they are and moved: the generated image, the anchor as it is (the still
     scene) and the anchor moved (``carried``, its weight). Both heads start with zero weights:
     no motion, and the two copies at ``TRANSPORT_MASK_BIAS`` each against the generated image.
+
+    With ``gripper_path``, the translation also follows the gripper's image motion along its
+    commanded path (the camera is known), times ``held``, the state's probability that the
+    gripper holds what moves; it starts at ``HELD_BIAS``'s.
     """
 
-    def __init__(self, state_size: int, channels: int, anchor_channels: int, groups: int):
+    def __init__(self, state_size: int, channels: int, anchor_channels: int, groups: int, gripper_path: bool = False):
         super().__init__()
         self.translation = nn.Linear(state_size, 2 * (MOTION_DIMS + 1))
+        self.held = nn.Linear(state_size, 1) if gripper_path else None
         self.sources = nn.Sequential(_conv(channels + 2 * anchor_channels, channels, groups),
                                      nn.Conv2d(channels, 3, 3, padding=1))
-        for layer in (self.translation, self.sources[-1]):
-            nn.init.zeros_(layer.weight)
-            nn.init.zeros_(layer.bias)
+        for layer in (self.translation, self.sources[-1], self.held):
+            if layer is not None:
+                nn.init.zeros_(layer.weight)
+                nn.init.zeros_(layer.bias)
         with torch.no_grad():  # logits of (generated, anchor as it is, moved)
             self.sources[-1].bias[1:] = TRANSPORT_MASK_BIAS
+            if self.held is not None:
+                self.held.bias.fill_(HELD_BIAS)
 
     def forward(self, state: torch.Tensor, action: torch.Tensor, features: torch.Tensor, generated: torch.Tensor,
                 anchor: torch.Tensor, anchor_features: torch.Tensor,
-                displacement: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+                displacement: torch.Tensor,
+                gripper_motion: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """``action`` (B, A): the step's, divided by its scale; ``displacement`` (B, 2): the sum of
-        the translations since the anchor, before this step's."""
+        the translations since the anchor, before this step's; ``gripper_motion`` (B, 2): the
+        gripper's image motion in the step (pixels), with ``gripper_path``."""
         # A carried object's image motion is about linear in the commanded (dx, dy, dz), with a
         # gain that depends on where it is and whether it is held: the state gives that gain.
         gain = self.translation(state.flatten(1)).view(-1, 2, MOTION_DIMS + 1)
         motion = torch.cat([action[:, :MOTION_DIMS], torch.ones_like(action[:, :1])], 1)
         translation = TRANSPORT_PIXELS * torch.tanh((gain @ motion[:, :, None])[..., 0])
+        outputs = {}
+        if self.held is not None:
+            outputs["held"] = torch.sigmoid(self.held(state.flatten(1)))[:, 0]
+            # The displacement points back to where content was: against the gripper's motion.
+            translation = translation - outputs["held"][:, None] * gripper_motion
         displacement = displacement + translation
         field = displacement[:, :, None, None].expand(-1, -1, *anchor.shape[-2:])
         moved, moved_features = warp(anchor, field), warp(anchor_features, field)
         weights = torch.softmax(self.sources(torch.cat([features, anchor_features, moved_features], 1)), dim=1)
         frame = weights[:, :1] * generated + weights[:, 1:2] * anchor + weights[:, 2:] * moved
-        return frame, {"translation": translation, "displacement": displacement, "carried": weights[:, 2]}
+        return frame, {"translation": translation, "displacement": displacement, "carried": weights[:, 2], **outputs}
+
+
+def project(points: torch.Tensor, camera: tuple[float, ...]) -> torch.Tensor:
+    """Pixel coordinates (..., 2) as (x, y) of world points (..., 3; m) through ``camera``, a
+    ``VPGOConfig.gripper_camera`` (``sim.camera.project_points``'s convention)."""
+    fx, fy, cx, cy = camera[:4]
+    position, rotation = points.new_tensor(camera[4:7]), points.new_tensor(camera[7:]).view(3, 3)
+    local = ((points - position)[..., :, None] * rotation).sum(-2)  # not a matmul: autocast keeps it fp32
+    depth = -local[..., 2]
+    return torch.stack([local[..., 0] / depth * fx + cx, -local[..., 1] / depth * fy + cy], -1)
 
 
 def warp(image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
@@ -292,6 +326,20 @@ class VPGO(nn.Module):
         """(B, T, 4) commanded (dx, dy, dz, dyaw) summed up to and including each step; None when unused."""
         return actions[..., : len(OFFSET_SCALE)].cumsum(1) if self.cfg.action_offsets else None
 
+    def _gripper_motion(self, states: torch.Tensor | None, actions: torch.Tensor, context: int) -> torch.Tensor | None:
+        """(B, T - 1, 2): the gripper's image motion (pixels) in each step, along the path it was
+        sent: its measured positions in the context, then the last context one plus the actions'
+        summed translations. ``states`` (B, >= context, S) start with the gripper's position (m,
+        world frame); actions (B, T - 1, A) are unscaled. None without a gripper camera."""
+        if not self.cfg.gripper_camera:
+            return None
+        if states is None:
+            raise ValueError("this model carries along the gripper's path: give it the context states (B, c, S)")
+        start = states[:, context - 1: context, :MOTION_DIMS]
+        path = torch.cat([states[:, :context, :MOTION_DIMS],
+                          start + actions[:, context - 1:, :MOTION_DIMS].cumsum(1)], 1)
+        return project(path.float(), self.cfg.gripper_camera).diff(dim=1)
+
     def _conditioning(self, action, state, label, offset) -> list[torch.Tensor]:
         parts = [self._map(self.action_encoder, action)]  # already divided by action_scale
         if self.cfg.use_state:
@@ -317,7 +365,9 @@ class VPGO(nn.Module):
         Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, ``kl``
         (B, T-1), KL(q || p) summed over z per step, and with transport ``translation`` and
         ``displacement`` (B, T-1, 2), each step's (x, y) in pixels and their sum back to the
-        anchor, and ``carried`` (B, T-1, H, W), the moved anchor's weight.
+        anchor, ``carried`` (B, T-1, H, W), the moved anchor's weight, and with a gripper camera
+        ``held`` (B, T-1), the probability that the gripper holds what moves, and
+        ``gripper_motion`` (B, T-1, 2), its image motion per step; that needs ``states``.
         After the context each sequence is fed, with probability ``own_frames`` per step, the
         model's own last prediction instead of the true frame (scheduled sampling; no gradient
         flows through the fed-back frame), else the true one (teacher forcing, SVG-LP's).
@@ -330,6 +380,7 @@ class VPGO(nn.Module):
         pred_states = [None, None]
         frames, kls, transports = [], [], []
         offsets, scaled = self._offsets(actions), actions / self.action_scale
+        gripper_motion = self._gripper_motion(states, actions, context)
         for step in range(1, t):
             h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
             if step > context and own_frames > 0:
@@ -349,8 +400,8 @@ class VPGO(nn.Module):
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
-            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor,
-                                            anchor_features, displacement)
+            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor, anchor_features, displacement,
+                                            None if gripper_motion is None else gripper_motion[:, step - 1])
             frames.append(frame)
             transports.append(transport)
             if transport is not None:
@@ -360,6 +411,8 @@ class VPGO(nn.Module):
         out = {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
         if self.cfg.transport:
             out.update({key: torch.stack([t[key] for t in transports], 1) for key in transports[0]})
+        if gripper_motion is not None:
+            out["gripper_motion"] = gripper_motion
         return out
 
     @torch.no_grad()
@@ -385,6 +438,7 @@ class VPGO(nn.Module):
         h_prev, outputs, anchor, displacement = encoded[:, 0], [], frames[:, -1], frames.new_zeros(b * samples, 2)
         anchor_features = skips[0]
         offsets, scaled = self._offsets(actions), actions / self.action_scale
+        gripper_motion = self._gripper_motion(states, actions, c)
         for step in range(1, c + horizon):
             state = None if states is None else states[:, min(step - 1, c - 1)]
             label = None if labels is None else labels[:, step - 1]
@@ -396,8 +450,8 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
-            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor,
-                                            anchor_features, displacement)
+            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor, anchor_features, displacement,
+                                            None if gripper_motion is None else gripper_motion[:, step - 1])
             outputs.append(frame)
             if transport is not None:
                 displacement = transport["displacement"]

@@ -33,7 +33,7 @@ import math
 import os
 import signal
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TextIO
 
@@ -83,6 +83,7 @@ class TrainConfig:
     encoder: str | None = None  # override the named config's encoder (ablation A2)
     skips: str | None = None  # override the named config's decoder skips: last_context | latest
     transport: bool = False  # pixel transport (VPGOConfig.transport); may be added when fine-tuning
+    gripper_path: bool = False  # the transport also carries along the gripper's path (VPGOConfig.gripper_camera)
     transport_lr_scale: float = 1.0  # the transport head's learning rate, in units of lr
     windows: str = "any"  # any | action: one window per semantic action
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
@@ -158,6 +159,7 @@ def lr_factor(cfg: TrainConfig, step: int) -> float:
 
 CHANGED = 0.05  # a pixel has changed when a channel differs from the last context frame by this much
 FLOWING = 0.5  # an object pixel moves in a step when its true flow is longer than this (pixels)
+HELD_TOLERANCE = 0.5  # what moves is held when its flow is within this fraction of the gripper's motion
 
 
 def ramp(step: int, steps: int) -> float:
@@ -196,7 +198,8 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
              "kl_nats_per_frame": kl_per_frame.mean()}
     if cfg.flow_weight or cfg.carry_weight:
         terms.update(transport_terms(out, batch))
-        terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"] + cfg.carry_weight * terms["carry_nll"]
+        terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"] + cfg.carry_weight * (
+            terms["carry_nll"] + terms.get("held_nll", 0))
     return terms
 
 
@@ -205,7 +208,10 @@ def transport_terms(out: dict, batch: dict) -> dict[str, torch.Tensor]:
     flow of the object pixels that move in the step (zero in frames where objects are seen and
     none moves); ``carry_nll``: the negative log-likelihood of the moved anchor's weight as a
     classifier of the pixels of objects displaced since the anchor (carried) against all others,
-    each class's mean; ``carried_weight``: its mean on carried pixels. Zero where the batch has
+    each class's mean; ``carried_weight``: its mean on carried pixels. With a gripper path,
+    ``held_nll``: the negative log-likelihood of the held gate on the steps where the gripper
+    moves and objects are seen, held where the moving object pixels' mean flow follows the
+    gripper (within ``HELD_TOLERANCE`` of its motion); ``held_accuracy``. Zero where the batch has
     no such pixels or frames.
 
     The translations are summed into the displacement, so every step's is taught, still ones
@@ -229,6 +235,17 @@ def transport_terms(out: dict, batch: dict) -> dict[str, torch.Tensor]:
     if displaced.any():
         terms["carry_nll"] = terms["carry_nll"] - torch.log(carried)[displaced].mean()
         terms["carried_weight"] = carried[displaced].mean().detach()
+    if "held" in out:
+        motion = out["gripper_motion"][:, :steps].float()  # forward; the flow points back
+        speed = motion.norm(dim=2)
+        labelled = seen & (speed > FLOWING)
+        held = ((mean_flow + motion).norm(dim=2) < HELD_TOLERANCE * speed).float()
+        gate = out["held"].float().clamp(1e-4, 1 - 1e-4)
+        terms["held_nll"], terms["held_accuracy"] = zero, zero
+        if labelled.any():
+            gate, held = gate[labelled], held[labelled]
+            terms["held_nll"] = -(held * gate.log() + (1 - held) * torch.log1p(-gate)).mean()
+            terms["held_accuracy"] = ((gate > 0.5).float() == held).float().mean().detach()
     return terms
 
 
@@ -310,8 +327,8 @@ def setup(cfg: TrainConfig) -> TrainingState:
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     model_cfg = cfg.model_config()
-    if (cfg.flow_weight or cfg.carry_weight) and not model_cfg.transport:
-        raise ValueError("--flow-weight and --carry-weight supervise pixel transport: add --transport")
+    if (cfg.flow_weight or cfg.carry_weight or cfg.gripper_path) and not model_cfg.transport:
+        raise ValueError("--flow-weight, --carry-weight and --gripper-path are parts of pixel transport: add --transport")
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
                                cache=cfg.cache, object_masks=cfg.object_weight > 0,
@@ -322,6 +339,10 @@ def setup(cfg: TrainConfig) -> TrainingState:
     if len(train_set) < cfg.batch_size * world:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
+    if cfg.gripper_path:
+        intrinsics, position, rotation = train_set.camera()
+        numbers = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, *position, *rotation.ravel())
+        model_cfg = replace(model_cfg, gripper_camera=tuple(map(float, numbers)))
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
     model = VPGO(model_cfg).to(device)
     optimizer = torch.optim.Adam(parameter_groups(model, cfg), lr=cfg.lr)

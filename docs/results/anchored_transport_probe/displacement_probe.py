@@ -1,7 +1,8 @@
 """The anchored transport's displacement under teacher forcing, on 12 validation windows of whole
 actions: its L1 error (pixels) against the simulator's (each object's centre back to the anchor) at
 the pixels of objects displaced a pixel or more, beside no displacement's, over all frames and at
-frames 5, 15, 25 and 35; and the moved anchor's weight there and elsewhere.
+frames 5, 15, 25 and 35; the moved anchor's weight there and elsewhere; and a gripper path's
+held gate in frames with displaced pixels and in others.
 
     python docs/results/anchored_transport_probe/displacement_probe.py CHECKPOINT DATA
 """
@@ -41,6 +42,10 @@ def main(checkpoint: str, data: str) -> None:
                 add(f"frame {frame}: displacement's error (px)", error[frame][displaced[frame]])
             add("moved anchor's weight on displaced pixels", out["carried"][0][displaced])
             add("moved anchor's weight elsewhere", out["carried"][0][~displaced])
+            if "held" in out:  # a gripper path's gate
+                moving = displaced.flatten(1).any(1)
+                add("held, frames with displaced pixels", out["held"][0][moving])
+                add("held, other frames", out["held"][0][~moving])
     for name, (total, count) in sums.items():
         print(f"{name}: {total / max(count, 1):.2f} ({count} pixels)")
 

@@ -17,19 +17,16 @@ import numpy as np  # noqa: E402
 
 from collect.dataset import EpisodeDataset  # noqa: E402
 from collect.episode import ELEMENT_VOCABULARY  # noqa: E402
-from collect.episode_file import open_episode  # noqa: E402
-from sim.camera import CameraIntrinsics, project_points  # noqa: E402
+from collect.episode_file import open_episode, read_camera  # noqa: E402
+from sim.camera import project_points  # noqa: E402
 
 HOLDING = [ELEMENT_VOCABULARY.index(name) for name in ("lift", "move", "lower", "hold")]
 
 
 def camera_of(path, image_size: tuple[int, int]):
     with open_episode(path) as f:
-        k, extrinsics = f["env/cam0_intrinsics"][:], f["env/cam0_extrinsics"][:]
-        sh, sw = f["env/cam0_segmentation"].shape[1:3]  # the size the intrinsics are for
-    h, w = image_size
-    camera = CameraIntrinsics(k[0, 0] * w / sw, k[1, 1] * h / sh, k[0, 2] * w / sw, k[1, 2] * h / sh, h, w)
-    return lambda points: project_points(points, camera, extrinsics[:3, 3], extrinsics[:3, :3])
+        camera = read_camera(f, path, image_size)
+    return lambda points: project_points(points, *camera)
 
 
 def held_displacement(pixels: np.ndarray, labels: np.ndarray, context: int) -> np.ndarray:

@@ -42,17 +42,23 @@ def rollout_with(model, item: dict, displacements: torch.Tensor) -> torch.Tensor
     transport, original = model.decoder.transport, model.decoder.transport.forward
     wanted = iter(displacements[1:])  # predicted frames 2.. (frame 1 is context)
 
-    def forward(state, action, features, generated, anchor, anchor_features, displacement):
+    def forward(state, action, features, generated, anchor, anchor_features, displacement, gripper_motion=None):
         target = next(wanted)[None].expand(len(state), 2)
-        translation = original(state, action, features, generated, anchor, anchor_features, displacement)[1]
-        return original(state, action, features, generated, anchor, anchor_features,
-                        target - translation["translation"])
+        inputs = state, action, features, generated, anchor, anchor_features
+        translation = original(*inputs, displacement, gripper_motion)[1]["translation"]
+        return original(*inputs, target - translation, gripper_motion)
 
     transport.forward = forward
     try:
-        return model.predict(item["images"][None, :2], item["actions"][None], temperature=0)[0, 0]
+        return predict(model, item)
     finally:
         transport.forward = original
+
+
+def predict(model, item: dict) -> torch.Tensor:
+    """The rollout of ``item``'s window from the prior's mean."""
+    return model.predict(item["images"][None, :2], item["actions"][None], states=item["states"][None, :2],
+                         temperature=0)[0, 0]
 
 
 def main(checkpoint: str, data: str, count: int = 16) -> None:
@@ -66,7 +72,7 @@ def main(checkpoint: str, data: str, count: int = 16) -> None:
             truth, mask = item["images"][2:], item["object_mask"][2:]
             displaced = (item["object_displacement"][1:].nan_to_num().norm(dim=1) > 1.0).flatten(1).any(1)
             rollouts = {"copy last frame": item["images"][1:2].expand_as(truth),
-                        "model": model.predict(item["images"][None, :2], item["actions"][None], temperature=0)[0, 0]}
+                        "model": predict(model, item)}
             if model.cfg.transport:
                 rollouts["model, true displacement"] = rollout_with(model, item, true_displacements(item))
                 path = windows.episodes[windows.windows[index][0]].path
