@@ -203,6 +203,21 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     return terms
 
 
+def mean_object_flow(flow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """From ``object_flow`` (..., 2, H, W; NaN where no object is seen): where objects are seen
+    (...,) and the mean flow (..., 2) of the object pixels that move (zero where none does)."""
+    seen = flow[..., 0, :, :].isfinite().flatten(-2).any(-1)
+    flow = flow.nan_to_num()
+    moving = flow.norm(dim=-3, keepdim=True) > FLOWING
+    return seen, (flow * moving).sum((-2, -1)) / moving.sum((-2, -1)).clamp(min=1)
+
+
+def gripper_holds(mean_flow: torch.Tensor, gripper_motion: torch.Tensor) -> torch.Tensor:
+    """(...,) bool: what moves in a step follows the gripper: its mean flow (back, ..., 2) is
+    within ``HELD_TOLERANCE`` of the gripper's image motion (forward, ..., 2), reversed."""
+    return (mean_flow + gripper_motion).norm(dim=-1) < HELD_TOLERANCE * gripper_motion.norm(dim=-1)
+
+
 def transport_terms(out: dict, batch: dict) -> dict[str, torch.Tensor]:
     """``flow_px``: the L1 error (pixels) of the transport's translation against each frame's mean
     flow of the object pixels that move in the step (zero in frames where objects are seen and
@@ -221,11 +236,7 @@ def transport_terms(out: dict, batch: dict) -> dict[str, torch.Tensor]:
     pixels off against 8, 90 steps). The others include the arm: taught only on pixels equal to
     the anchor, the blend moved the anchor over the arm too."""
     steps = out["translation"].shape[1]
-    flow = batch["object_flow"][:, :steps]  # NaN where no object is seen
-    seen = flow[:, :, 0].isfinite().flatten(2).any(2)  # (B, T - 1): frames where the segmentation shows objects
-    flow = flow.nan_to_num()
-    moving = flow.norm(dim=2, keepdim=True) > FLOWING
-    mean_flow = (flow * moving).sum((3, 4)) / moving.sum((3, 4)).clamp(min=1)  # (B, T - 1, 2)
+    seen, mean_flow = mean_object_flow(batch["object_flow"][:, :steps])  # (B, T - 1), (B, T - 1, 2)
     displaced = batch["object_displacement"][:, :steps].nan_to_num().norm(dim=2) > FLOWING
     carried = out["carried"].float().clamp(1e-4, 1 - 1e-4)
     zero = out["translation"].sum() * 0
@@ -236,10 +247,9 @@ def transport_terms(out: dict, batch: dict) -> dict[str, torch.Tensor]:
         terms["carry_nll"] = terms["carry_nll"] - torch.log(carried)[displaced].mean()
         terms["carried_weight"] = carried[displaced].mean().detach()
     if "held" in out:
-        motion = out["gripper_motion"][:, :steps].float()  # forward; the flow points back
-        speed = motion.norm(dim=2)
-        labelled = seen & (speed > FLOWING)
-        held = ((mean_flow + motion).norm(dim=2) < HELD_TOLERANCE * speed).float()
+        motion = out["gripper_motion"][:, :steps].float()
+        labelled = seen & (motion.norm(dim=2) > FLOWING)
+        held = gripper_holds(mean_flow, motion).float()
         gate = out["held"].float().clamp(1e-4, 1 - 1e-4)
         terms["held_nll"], terms["held_accuracy"] = zero, zero
         if labelled.any():
