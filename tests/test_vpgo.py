@@ -389,6 +389,16 @@ def test_the_transport_head_learns_at_its_own_rate(episode_dir, tmp_path):
     assert {id(p) for p in head["params"]} == {id(p) for p in model.decoder.transport.parameters()}
     assert len(body["params"]) + len(head["params"]) == len(list(model.parameters()))
     assert len(parameter_groups(VPGO(replace(cfg, transport=False).model_config()), cfg)) == 1
+    only = replace(cfg, transport_only=True)
+    assert [group["params"] for group in parameter_groups(model, only)] == [head["params"]]
+    # Trained so, the rest keeps its initial weights.
+    from vpgo.checkpoint import save_checkpoint
+
+    init = save_checkpoint(tmp_path / "init.pt", {"model": model.state_dict(), "model_config": asdict(model.cfg)})
+    train(replace(only, init=str(init), steps=2, out=str(tmp_path / "only")))
+    trained = load_checkpoint(tmp_path / "only" / "final.pt")["model"]
+    changed = {k for k, v in model.state_dict().items() if not torch.equal(v, trained[k])}
+    assert changed and all(k.startswith("decoder.transport.") for k in changed)
 
 
 def test_flow_and_carry_weights_teach_the_transport_the_carried_objects_motion(episode_dir, tmp_path):

@@ -111,6 +111,8 @@ def train_main(argv: list[str] | None = None) -> None:
                       help="pixel transport: blend each frame with the last true frame, as it is and moved")
     long.add_argument("--gripper-path", action="store_true",
                       help="with --transport: also carry along the gripper's commanded path, through the episodes' camera")
+    long.add_argument("--transport-only", action="store_true",
+                      help="with --transport: train its heads alone, the rest frozen at --init's weights")
     long.add_argument("--transport-lr-scale", type=float, default=default["transport_lr_scale"],
                       help="the transport head's learning rate, in units of --lr")
     long.add_argument("--flow-weight", type=float, default=default["flow_weight"],

@@ -317,7 +317,7 @@ class VPGO(nn.Module):
                 f"rnn {c.rnn_channels}, prior/posterior {c.latent_rnn_channels}, z {c.z_channels}x"
                 f"{c.latent_size[0]}x{c.latent_size[1]}, state {'on' if c.use_state else 'off'}, "
                 f"labels {'on' if c.use_labels else 'off'}, action offsets {'on' if c.action_offsets else 'off'}, "
-                f"transport {'on' if c.transport else 'off'}")
+                f"transport {'on' if c.transport else 'off'}{' along the gripper path' if c.gripper_camera else ''}")
 
     def _map(self, layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
         return layer(x).view(x.shape[0], -1, *self.cfg.latent_size)
@@ -423,7 +423,8 @@ class VPGO(nn.Module):
 
         context_frames (B, c, 3, H, W); actions (B, c - 1 + horizon, A): those between
         the context frames, then the future ones; states (B, c, S) (only the context is
-        known; later states are not used); labels (B, c - 1 + horizon). ``temperature``
+        known; later states are not used; a model with a gripper camera needs them); labels
+        (B, c - 1 + horizon). ``temperature``
         scales the latent's prior standard deviation: 0 rolls out the prior's mean, one
         deterministic future per input. Returns (B, samples, horizon, 3, H, W).
         """

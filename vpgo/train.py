@@ -84,6 +84,7 @@ class TrainConfig:
     skips: str | None = None  # override the named config's decoder skips: last_context | latest
     transport: bool = False  # pixel transport (VPGOConfig.transport); may be added when fine-tuning
     gripper_path: bool = False  # the transport also carries along the gripper's path (VPGOConfig.gripper_camera)
+    transport_only: bool = False  # train the transport's heads alone; the rest keeps its initial weights
     transport_lr_scale: float = 1.0  # the transport head's learning rate, in units of lr
     windows: str = "any"  # any | action: one window per semantic action
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
@@ -117,13 +118,14 @@ class TrainConfig:
 def parameter_groups(model: VPGO, cfg: TrainConfig) -> list[dict]:
     """Adam's parameter groups: the transport head at ``cfg.transport_lr_scale`` times the
     rest's rate. Its mask starts almost closed, which scales its gradients by about 0.018;
-    a head added when fine-tuning learns little in a short run at the body's rate."""
+    a head added when fine-tuning learns little in a short run at the body's rate. With
+    ``cfg.transport_only``, the head's group alone."""
     if model.decoder.transport is None:
         return [{"params": list(model.parameters())}]
     head = {id(p) for p in model.decoder.transport.parameters()}
     body = [p for p in model.parameters() if id(p) not in head]
-    return [{"params": body}, {"params": list(model.decoder.transport.parameters()),
-                               "lr": cfg.lr * cfg.transport_lr_scale}]
+    transport = {"params": list(model.decoder.transport.parameters()), "lr": cfg.lr * cfg.transport_lr_scale}
+    return [transport] if cfg.transport_only else [{"params": body}, transport]
 
 
 class TrainingDiverged(RuntimeError):
@@ -337,8 +339,9 @@ def setup(cfg: TrainConfig) -> TrainingState:
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     model_cfg = cfg.model_config()
-    if (cfg.flow_weight or cfg.carry_weight or cfg.gripper_path) and not model_cfg.transport:
-        raise ValueError("--flow-weight, --carry-weight and --gripper-path are parts of pixel transport: add --transport")
+    if (cfg.flow_weight or cfg.carry_weight or cfg.gripper_path or cfg.transport_only) and not model_cfg.transport:
+        raise ValueError("--flow-weight, --carry-weight, --gripper-path and --transport-only are parts of pixel "
+                         "transport: add --transport")
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
                                cache=cfg.cache, object_masks=cfg.object_weight > 0,
@@ -355,6 +358,9 @@ def setup(cfg: TrainConfig) -> TrainingState:
         model_cfg = replace(model_cfg, gripper_camera=tuple(map(float, numbers)))
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
     model = VPGO(model_cfg).to(device)
+    if cfg.transport_only:  # no gradients through the frozen body: cheaper steps
+        model.requires_grad_(False)
+        model.decoder.transport.requires_grad_(True)
     optimizer = torch.optim.Adam(parameter_groups(model, cfg), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(cfg, s))
     scaler = torch.amp.GradScaler(device.type, enabled=cfg.precision == "fp16")
