@@ -440,7 +440,7 @@ def test_flow_and_carry_weights_teach_the_transport_the_carried_objects_motion(e
     # Training reads the flow from the episodes' segmentation; without transport there is no flow to teach.
     metrics = train(replace(taught, steps=2, batch_size=1, windows="action", horizon=20))
     assert math.isfinite(metrics["flow_px"]) and math.isfinite(metrics["carry_nll"])
-    with pytest.raises(ValueError, match="--carry-weight .* add --transport"):
+    with pytest.raises(ValueError, match="--carry-weight.* add --transport"):
         train(replace(cfg, transport=False, carry_weight=1.0))
     # With the gripper's path, the run's model carries the episodes' camera.
     train(replace(taught, steps=1, batch_size=1, windows="action", horizon=20, gripper_path=True))
