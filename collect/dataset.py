@@ -180,7 +180,8 @@ class EpisodeDataset(Dataset):
             raise ValueError("no episodes, so no camera")
         first = None
         for info in self.episodes:
-            camera = read_camera(self._file(info.path), info.path, self.image_size)
+            with open_episode(info.path) as f:  # not _file: that keeps every file open for reading windows
+                camera = read_camera(f, info.path, self.image_size)
             first = first or camera
             if camera[0] != first[0] or not (np.allclose(camera[1], first[1]) and np.allclose(camera[2], first[2])):
                 raise EpisodeFileError(info.path, f"recorded with another camera than {self.episodes[0].path}")
