@@ -73,21 +73,31 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
     assert "train-vpgo" not in log and "collect-episodes" not in log and "| final goal |" in log
 
 
+def test_each_foresight_option_reaches_the_training_config():
+    from scripts.experiments.foresight import HORIZON, VARIANTS, flags
+    from vpgo.cli import train_config
+
+    for options in VARIANTS.values():
+        cfg = train_config(["--data", "d", "--out", "o", *flags(options, 100)])
+        assert (cfg.windows, cfg.horizon, cfg.skips, cfg.curriculum) == ("action", HORIZON, options["skips"], 50)
+        assert (cfg.change_weight, cfg.free_bits, cfg.own_frames) == tuple(
+            float(options[k]) for k in ("change-weight", "free-bits", "own-frames"))
+
+
 @pytest.mark.slow
-def test_the_foresight_experiment_trains_each_option_for_whole_actions(tmp_path):
-    import subprocess
+def test_the_foresight_experiment_trains_and_scores_its_options_for_whole_actions(tmp_path, monkeypatch):
+    from scripts.experiments import foresight
 
-    from scripts.experiments.foresight import HORIZON, VARIANTS
-
-    subprocess.run([sys.executable, "-m", "scripts.experiments.foresight", "--scale", "smoke", "--out", str(tmp_path)],
-                   check=True, capture_output=True, cwd=Path(__file__).resolve().parents[1])
+    # Two variants that differ in every option; the test above covers the flags of the rest.
+    variants = dict(list(foresight.VARIANTS.items())[:2])
+    monkeypatch.setattr(foresight, "VARIANTS", variants)
+    monkeypatch.setattr(sys, "argv", [foresight.__file__, "--scale", "smoke", "--out", str(tmp_path)])  # names the table
+    foresight.main()
     table = (tmp_path / "foresight.md").read_text()
-    assert all(f"| {name} | " in table for name in VARIANTS)
-    for index, options in enumerate(VARIANTS.values()):
+    assert all(f"| {name} | " in table for name in variants)
+    for index, options in enumerate(variants.values()):
         saved = load_checkpoint(tmp_path / f"foresight_{index}" / "final.pt")
-        train, model = saved["train_config"], saved["model_config"]
-        assert (train["windows"], train["horizon"], model["skips"]) == ("action", HORIZON, options["skips"])
-        assert train["change_weight"] == float(options["change-weight"]) and train["free_bits"] == float(
-            options["free-bits"]) and train["own_frames"] == float(options["own-frames"])
+        assert (saved["train_config"]["horizon"], saved["model_config"]["skips"]) == (foresight.HORIZON,
+                                                                                     options["skips"])
         metrics = json.loads((tmp_path / f"foresight_{index}" / "evaluation" / "metrics.json").read_text())
-        assert metrics["protocol"]["horizon"] == HORIZON and "object_psnr" in metrics["results"]["model"]
+        assert metrics["protocol"]["horizon"] == foresight.HORIZON and "object_psnr" in metrics["results"]["model"]

@@ -6,9 +6,13 @@ import argparse
 import sys
 from dataclasses import fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from collect.files import input_file, input_path, output_folder
 from vpgo.model import CONFIGS, ENCODERS, SKIPS
+
+if TYPE_CHECKING:
+    from vpgo.train import TrainConfig
 
 
 def _defaults(config_class) -> dict:
@@ -57,7 +61,8 @@ def lerobot_keys(args: argparse.Namespace):
     return LeRobotKeys(args.camera, args.action_key, args.state_key, args.action_columns, args.action_scale)
 
 
-def train_main(argv: list[str] | None = None) -> None:
+def train_config(argv: list[str] | None = None) -> TrainConfig:
+    """``train-vpgo``'s flags as a :class:`vpgo.train.TrainConfig` (argparse exits on bad ones)."""
     from collect.dataset import WINDOW_STARTS
     from vpgo.train import TrainConfig
 
@@ -133,17 +138,20 @@ def train_main(argv: list[str] | None = None) -> None:
                      "--flow-weight and --carry-weight must be >= 0, --val-samples >= 1, --transport-lr-scale > 0")
     if args.steps < 1 or args.batch_size < 1 or args.context < 1 or args.horizon < 1:
         parser.error("--steps, --batch-size, --context and --horizon must be at least 1")
+    return TrainConfig(**_config_fields(TrainConfig, args), data=tuple(args.data), lerobot=lerobot_keys(args))
 
+
+def train_main(argv: list[str] | None = None) -> None:
     from collect.episode_file import EpisodeFileError
     from vpgo.checkpoint import CheckpointError
     from vpgo.train import TrainingDiverged, train
 
-    cfg = TrainConfig(**_config_fields(TrainConfig, args), data=tuple(args.data), lerobot=lerobot_keys(args))
+    cfg = train_config(argv)
     try:
-        check_data("--data", args.data)
-        output_folder("--out", args.out)
-        if args.init:
-            input_file("--init", args.init, "a VP-GO checkpoint (.pt)")
+        check_data("--data", list(cfg.data))
+        output_folder("--out", cfg.out)
+        if cfg.init:
+            input_file("--init", cfg.init, "a VP-GO checkpoint (.pt)")
         metrics = train(cfg)
     except (CheckpointError, EpisodeFileError, TrainingDiverged, FileNotFoundError, ValueError) as error:
         sys.exit(f"train-vpgo: {error}")

@@ -39,13 +39,13 @@ def row(name: str, results: dict) -> str:
                                           for w in ("moving", "final goal")) + " |")
 
 
-if __name__ == "__main__":
+def main(argv: list[str] | None = None) -> None:
     p = parser(__doc__)
     p.add_argument("--steps", type=int, default=None, help="training steps per variant (default: the scale's)")
     p.add_argument("--batch-size", type=int, default=None, help="per variant (default: the scale's)")
     p.add_argument("--sequences", type=int, default=None, help="evaluated windows (default: the scale's)")
     p.add_argument("--samples", type=int, default=None, help="samples per window (default: the scale's)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     grasp = data(args, "grasp")
     batch = ["--batch-size", str(args.batch_size)] if args.batch_size else []
     evaluation = ["--horizon", str(HORIZON), "--metrics", "psnr,object_psnr"] + [
@@ -61,3 +61,7 @@ if __name__ == "__main__":
     write(args, "Foresight of whole actions: training options against the paper's",
           "Object PSNR: inside the mask of the objects that move (average of the samples, dB).\n\n"
           + "\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
