@@ -319,6 +319,16 @@ def test_a_held_transport_carries_along_the_gripper_commanded_path():
         replace(CONFIGS["tiny"], gripper_camera=FRONT_CAMERA)  # without transport
 
 
+def test_where_nothing_is_held_the_blend_does_not_use_the_moved_anchor():
+    model = VPGO(replace(CONFIGS["tiny"], transport=True, gripper_camera=FRONT_CAMERA)).eval()
+    images, actions, states, labels = batch(1, 6)
+    carried = {}
+    for held_logit in (-50.0, 50.0):
+        with torch.no_grad():
+            model.decoder.transport.held.bias.fill_(held_logit)
+            carried[held_logit] = model(images, actions, states, context=2)["carried"]
+    assert carried[-50.0].max() < 1e-6 and carried[50.0].min() > 0.01  # the heads' starting share
+
 def test_the_segmentation_teaches_whether_the_gripper_holds_what_moves():
     from vpgo.train import transport_terms
 

@@ -186,7 +186,9 @@ class Transport(nn.Module):
 
     With ``gripper_path``, the translation also follows the gripper's image motion along its
     commanded path (the camera is known), times ``held``, the state's probability that the
-    gripper holds what moves; it starts at ``HELD_BIAS``'s.
+    gripper holds what moves; it starts at ``HELD_BIAS``'s. The moved anchor's weight is
+    multiplied by ``held`` too (before the softmax normalises), so that where nothing is held
+    the blend does not spill the moved anchor onto the still scene.
     """
 
     def __init__(self, state_size: int, channels: int, anchor_channels: int, groups: int, gripper_path: bool = False):
@@ -218,13 +220,17 @@ class Transport(nn.Module):
         translation = TRANSPORT_PIXELS * torch.tanh((gain @ motion[:, :, None])[..., 0])
         outputs = {}
         if self.held is not None:
-            outputs["held"] = torch.sigmoid(self.held(state.flatten(1)))[:, 0]
+            held_logit = self.held(state.flatten(1))
+            outputs["held"] = torch.sigmoid(held_logit)[:, 0]
             # The displacement points back to where content was: against the gripper's motion.
             translation = translation - outputs["held"][:, None] * gripper_motion
         displacement = displacement + translation
         field = displacement[:, :, None, None].expand(-1, -1, *anchor.shape[-2:])
         moved, moved_features = warp(anchor, field), warp(anchor_features, field)
-        weights = torch.softmax(self.sources(torch.cat([features, anchor_features, moved_features], 1)), dim=1)
+        logits = self.sources(torch.cat([features, anchor_features, moved_features], 1))
+        if self.held is not None:  # nothing held, nothing moved: the moved anchor's weight times held
+            logits = torch.cat([logits[:, :2], logits[:, 2:] + F.logsigmoid(held_logit)[:, :, None, None]], 1)
+        weights = torch.softmax(logits, dim=1)
         frame = weights[:, :1] * generated + weights[:, 1:2] * anchor + weights[:, 2:] * moved
         return frame, {"translation": translation, "displacement": displacement, "carried": weights[:, 2], **outputs}
 
