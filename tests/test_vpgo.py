@@ -264,7 +264,7 @@ def test_transport_moves_the_anchor_by_the_summed_translations_where_it_is_carri
     generated = torch.rand(1, 3, 6, 8)
     action = torch.tensor([[0.0, 1.0, 0.0, 0.5, -1.0]])  # a dy of 1 (scaled); yaw and gripper move nothing
     frame, out = transport(torch.zeros(1, 4), action, torch.zeros(1, 2, 6, 8), generated, anchor,
-                           torch.zeros(1, 1, 6, 8), previous={"displacement": torch.tensor([[1.0, 0.0]])})
+                           torch.zeros(1, 1, 6, 8), displacement=torch.tensor([[1.0, 0.0]]))
     assert torch.allclose(out["displacement"], torch.tensor([[-2.0, 1.0]]), atol=1e-5)
     assert torch.allclose(out["carried"], torch.ones(1, 6, 8))
     # Content moves 2 to the right and 1 up (the border repeats).
@@ -319,30 +319,6 @@ def test_a_held_transport_carries_along_the_gripper_commanded_path():
         replace(CONFIGS["tiny"], gripper_camera=FRONT_CAMERA)  # without transport
 
 
-def test_where_nothing_is_held_the_blend_does_not_use_the_moved_anchor():
-    model = VPGO(replace(CONFIGS["tiny"], transport=True, gripper_camera=FRONT_CAMERA)).eval()
-    images, actions, states, labels = batch(1, 6)
-    states[..., :3] = torch.tensor([0.55, 0.05, 0.25])  # over the box, in the image
-    actions = actions * model.action_scale
-    carried = {}
-    for held_logit in (-50.0, 50.0):
-        with torch.no_grad():
-            model.decoder.transport.held.bias.fill_(held_logit)
-            carried[held_logit] = model(images, actions, states, context=2)["carried"]
-    assert carried[-50.0].max() < 1e-5 and carried[50.0].max() > 0.01  # the heads' starting share, near the gripper
-
-def test_what_was_carried_stays_where_the_gripper_let_it_go_and_only_there_is_the_anchor_moved():
-    from vpgo.model import Transport
-
-    place = Transport._carried_place(torch.tensor([[1.0]]), torch.tensor([[10.0, 12.0]]), None)
-    place = Transport._carried_place(torch.tensor([[0.0]]), torch.tensor([[40.0, 30.0]]), place)  # let go
-    assert torch.equal(place["centre"], torch.tensor([[10.0, 12.0]])) and place["ever_held"].item() == 1.0
-    log_weight = Transport._carry_log_weight(place, (48, 64))[0, 0]
-    assert log_weight[12, 10] > -0.1 and log_weight[12, 22] < -4  # 12 pixels away: under 2 % of its weight
-    assert Transport._carried_place(torch.tensor([[0.0]]), torch.tensor([[40.0, 30.0]]), None)["centre"].tolist() == [
-        [40.0, 30.0]]  # never held: wherever the gripper is
-
-
 def test_the_segmentation_teaches_whether_the_gripper_holds_what_moves():
     from vpgo.train import transport_terms
 
@@ -350,7 +326,7 @@ def test_the_segmentation_teaches_whether_the_gripper_holds_what_moves():
     images, actions, states, labels = batch(2, 5)
     states[..., :3] = torch.tensor([0.55, 0.05, 0.25])
     actions = actions * model.action_scale
-    motion = model._gripper_path(states, actions, 2).diff(dim=1)  # (B, 4, 2)
+    motion = model._gripper_motion(states, actions, 2)  # (B, 4, 2)
     assert motion[:, 1:].norm(dim=2).min() > 0.5  # the gripper moves after the first context frame
     flow = torch.full((2, 4, 2, 48, 64), float("nan"))
     flow[:, :, :, 0:20, 0:20] = 0.0  # a still object

@@ -39,9 +39,6 @@ TRANSPORT_PIXELS = 8.0  # the translation's bound per step (pixels at 48x64): th
 # nearly their own predictions.
 TRANSPORT_MASK_BIAS = -4.0
 HELD_BIAS = -2.0  # the held gate's starting logit: rarely held, as in most steps of an episode
-# Spread (pixels at 64 columns) of the moved anchor's weight around where the carried object is:
-# a resting object covers 14-57 pixels at 48x64, a disc of radius 2-4.
-CARRY_RADIUS = 4.0
 MOTION_DIMS = 3  # the action's (dx, dy, dz), which move what the gripper holds
 # The running sum of (dx, dy, dz, dyaw) is divided by this before encoding (m, m, m, rad):
 # about the workspace's half-width and a quarter turn.
@@ -153,14 +150,13 @@ class Decoder(nn.Module):
 
     def forward(self, h: torch.Tensor, skips: list[torch.Tensor], action: torch.Tensor | None = None,
                 anchor: torch.Tensor | None = None, anchor_features: torch.Tensor | None = None,
-                previous: dict[str, torch.Tensor] | None = None,
-                gripper: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
+                displacement: torch.Tensor | None = None,
+                gripper_motion: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
         """The frame from predictor features ``h`` (B, C, 3, 4); with transport it is composited
         from ``anchor`` (B, 3, H, W), the last true frame, and ``anchor_features``, the encoder's
-        first-block features of it, moved as :class:`Transport` says from its ``previous`` step's
-        outputs (None at the anchor), the scaled ``action`` (B, A) and the ``gripper``'s image
-        positions (B, 2, 2; pixels) before and after the step; the transport's outputs are
-        returned too (else None)."""
+        first-block features of it, moved by ``displacement`` (B, 2) plus this step's translation,
+        which reads the scaled ``action`` (B, A) and the step's ``gripper_motion`` (B, 2; pixels);
+        the transport's outputs are returned too (else None)."""
         state = h
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
@@ -170,7 +166,7 @@ class Decoder(nn.Module):
         generated = torch.sigmoid(self.out(h))
         if self.transport is None:
             return generated, None
-        return self.transport(state, action, h, generated, anchor, anchor_features, previous, gripper)
+        return self.transport(state, action, h, generated, anchor, anchor_features, displacement, gripper_motion)
 
 
 class Transport(nn.Module):
@@ -190,11 +186,7 @@ class Transport(nn.Module):
 
     With ``gripper_path``, the translation also follows the gripper's image motion along its
     commanded path (the camera is known), times ``held``, the state's probability that the
-    gripper holds what moves; it starts at ``HELD_BIAS``'s. What was carried is then where the
-    gripper is while held, and stays where it was let go (``centre``). The moved anchor's weight
-    (before the softmax normalises) is multiplied by the largest ``held`` so far and by a
-    Gaussian of ``CARRY_RADIUS`` around ``centre``: a global shift of the anchor is right only
-    there, and elsewhere it would draw the scene wrong.
+    gripper holds what moves; it starts at ``HELD_BIAS``'s.
     """
 
     def __init__(self, state_size: int, channels: int, anchor_channels: int, groups: int, gripper_path: bool = False):
@@ -213,13 +205,12 @@ class Transport(nn.Module):
                 self.held.bias.fill_(HELD_BIAS)
 
     def forward(self, state: torch.Tensor, action: torch.Tensor, features: torch.Tensor, generated: torch.Tensor,
-                anchor: torch.Tensor, anchor_features: torch.Tensor, previous: dict[str, torch.Tensor] | None,
-                gripper: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """``action`` (B, A): the step's, divided by its scale; ``previous``: this transport's
-        outputs at the step before, None at the anchor (no displacement yet); ``gripper`` (B, 2, 2):
-        the gripper's image positions (x, y; pixels) before and after the step, with
-        ``gripper_path``."""
-        displacement = anchor.new_zeros(len(anchor), 2) if previous is None else previous["displacement"]
+                anchor: torch.Tensor, anchor_features: torch.Tensor,
+                displacement: torch.Tensor,
+                gripper_motion: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """``action`` (B, A): the step's, divided by its scale; ``displacement`` (B, 2): the sum of
+        the translations since the anchor, before this step's; ``gripper_motion`` (B, 2): the
+        gripper's image motion in the step (pixels), with ``gripper_path``."""
         # A carried object's image motion is about linear in the commanded (dx, dy, dz), with a
         # gain that depends on where it is and whether it is held: the state gives that gain.
         gain = self.translation(state.flatten(1)).view(-1, 2, MOTION_DIMS + 1)
@@ -227,43 +218,15 @@ class Transport(nn.Module):
         translation = TRANSPORT_PIXELS * torch.tanh((gain @ motion[:, :, None])[..., 0])
         outputs = {}
         if self.held is not None:
-            held = torch.sigmoid(self.held(state.flatten(1)))
+            outputs["held"] = torch.sigmoid(self.held(state.flatten(1)))[:, 0]
             # The displacement points back to where content was: against the gripper's motion.
-            translation = translation - held * (gripper[:, 1] - gripper[:, 0])
-            outputs = self._carried_place(held, gripper[:, 1], previous)
+            translation = translation - outputs["held"][:, None] * gripper_motion
         displacement = displacement + translation
         field = displacement[:, :, None, None].expand(-1, -1, *anchor.shape[-2:])
         moved, moved_features = warp(anchor, field), warp(anchor_features, field)
-        logits = self.sources(torch.cat([features, anchor_features, moved_features], 1))
-        if self.held is not None:
-            logits = torch.cat([logits[:, :2], logits[:, 2:] + self._carry_log_weight(outputs, anchor.shape[-2:])], 1)
-        weights = torch.softmax(logits, dim=1)
+        weights = torch.softmax(self.sources(torch.cat([features, anchor_features, moved_features], 1)), dim=1)
         frame = weights[:, :1] * generated + weights[:, 1:2] * anchor + weights[:, 2:] * moved
         return frame, {"translation": translation, "displacement": displacement, "carried": weights[:, 2], **outputs}
-
-    @staticmethod
-    def _carried_place(held: torch.Tensor, gripper: torch.Tensor,
-                       previous: dict[str, torch.Tensor] | None) -> dict[str, torch.Tensor]:
-        """``held`` (B, 1) now, ``ever_held`` (B, 1), its largest value since the anchor, and the
-        carried object's image position ``centre`` (B, 2): the ``gripper``'s (B, 2) while held,
-        where it was let go after."""
-        if previous is None:
-            return {"held": held[:, 0], "ever_held": held, "centre": gripper}
-        released = previous["ever_held"] * (1 - held)
-        return {"held": held[:, 0], "ever_held": torch.maximum(previous["ever_held"], held),
-                "centre": released * previous["centre"] + (1 - released) * gripper}
-
-    @staticmethod
-    def _carry_log_weight(carried: dict[str, torch.Tensor], size: tuple[int, int]) -> torch.Tensor:
-        """(B, 1, H, W): the log of the moved anchor's weight factor, ``ever_held`` times a Gaussian
-        around ``centre``."""
-        height, width = size
-        ys, xs = torch.meshgrid(torch.arange(height, device=carried["centre"].device, dtype=torch.float32) + 0.5,
-                                torch.arange(width, device=carried["centre"].device, dtype=torch.float32) + 0.5,
-                                indexing="ij")
-        centre, radius = carried["centre"].float(), CARRY_RADIUS * width / 64
-        squared = (xs - centre[:, 0, None, None]) ** 2 + (ys - centre[:, 1, None, None]) ** 2
-        return carried["ever_held"].float().clamp(min=1e-4).log()[:, :, None, None] - squared[:, None] / (2 * radius ** 2)
 
 
 def project(points: torch.Tensor, camera: tuple[float, ...]) -> torch.Tensor:
@@ -363,10 +326,10 @@ class VPGO(nn.Module):
         """(B, T, 4) commanded (dx, dy, dz, dyaw) summed up to and including each step; None when unused."""
         return actions[..., : len(OFFSET_SCALE)].cumsum(1) if self.cfg.action_offsets else None
 
-    def _gripper_path(self, states: torch.Tensor | None, actions: torch.Tensor, context: int) -> torch.Tensor | None:
-        """(B, T, 2): the gripper's image positions (x, y; pixels) along the path it was sent: its
-        measured positions in the context, then the last context one plus the actions' summed
-        translations. ``states`` (B, >= context, S) start with the gripper's position (m,
+    def _gripper_motion(self, states: torch.Tensor | None, actions: torch.Tensor, context: int) -> torch.Tensor | None:
+        """(B, T - 1, 2): the gripper's image motion (pixels) in each step, along the path it was
+        sent: its measured positions in the context, then the last context one plus the actions'
+        summed translations. ``states`` (B, >= context, S) start with the gripper's position (m,
         world frame); actions (B, T - 1, A) are unscaled. None without a gripper camera."""
         if not self.cfg.gripper_camera:
             return None
@@ -375,7 +338,7 @@ class VPGO(nn.Module):
         start = states[:, context - 1: context, :MOTION_DIMS]
         path = torch.cat([states[:, :context, :MOTION_DIMS],
                           start + actions[:, context - 1:, :MOTION_DIMS].cumsum(1)], 1)
-        return project(path.float(), self.cfg.gripper_camera)
+        return project(path.float(), self.cfg.gripper_camera).diff(dim=1)
 
     def _conditioning(self, action, state, label, offset) -> list[torch.Tensor]:
         parts = [self._map(self.action_encoder, action)]  # already divided by action_scale
@@ -417,7 +380,7 @@ class VPGO(nn.Module):
         pred_states = [None, None]
         frames, kls, transports = [], [], []
         offsets, scaled = self._offsets(actions), actions / self.action_scale
-        gripper = self._gripper_path(states, actions, context)
+        gripper_motion = self._gripper_motion(states, actions, context)
         for step in range(1, t):
             h_prev, fed_skips = encoded[:, step - 1], [s[:, step - 1] for s in skips_all]
             if step > context and own_frames > 0:
@@ -428,7 +391,8 @@ class VPGO(nn.Module):
             if step <= context or self.cfg.skips == "latest":
                 skips = fed_skips
             if step <= context:  # the anchor: the last true frame the step may see
-                anchor, anchor_features, carry = images[:, step - 1], skips_all[0][:, step - 1], None
+                anchor, anchor_features = images[:, step - 1], skips_all[0][:, step - 1]
+                displacement = images.new_zeros(b, 2)
             conditioning = self._conditioning(scaled[:, step - 1], None if states is None else states[:, step - 1],
                                               None if labels is None else labels[:, step - 1],
                                               None if offsets is None else offsets[:, step - 1])
@@ -436,17 +400,19 @@ class VPGO(nn.Module):
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
-            frame, carry = self.decoder(h, skips, scaled[:, step - 1], anchor, anchor_features, carry,
-                                        None if gripper is None else gripper[:, step - 1: step + 1])
+            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor, anchor_features, displacement,
+                                            None if gripper_motion is None else gripper_motion[:, step - 1])
             frames.append(frame)
-            transports.append(carry)
+            transports.append(transport)
+            if transport is not None:
+                displacement = transport["displacement"]
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
         out = {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
         if self.cfg.transport:
             out.update({key: torch.stack([t[key] for t in transports], 1) for key in transports[0]})
-        if gripper is not None:
-            out["gripper_motion"] = gripper.diff(dim=1)
+        if gripper_motion is not None:
+            out["gripper_motion"] = gripper_motion
         return out
 
     @torch.no_grad()
@@ -470,9 +436,10 @@ class VPGO(nn.Module):
         encoded = encoded.view(b * samples, c, *encoded.shape[1:])
         skips = [s.view(b * samples, c, *s.shape[1:])[:, -1] for s in skips]
         prior_state, pred_states = None, [None, None]
-        h_prev, outputs, anchor, anchor_features, carry = encoded[:, 0], [], frames[:, -1], skips[0], None
+        h_prev, outputs, anchor, displacement = encoded[:, 0], [], frames[:, -1], frames.new_zeros(b * samples, 2)
+        anchor_features = skips[0]
         offsets, scaled = self._offsets(actions), actions / self.action_scale
-        gripper = self._gripper_path(states, actions, c)
+        gripper_motion = self._gripper_motion(states, actions, c)
         for step in range(1, c + horizon):
             state = None if states is None else states[:, min(step - 1, c - 1)]
             label = None if labels is None else labels[:, step - 1]
@@ -484,9 +451,11 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
-            frame, carry = self.decoder(h, skips, scaled[:, step - 1], anchor, anchor_features, carry,
-                                        None if gripper is None else gripper[:, step - 1: step + 1])
+            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor, anchor_features, displacement,
+                                            None if gripper_motion is None else gripper_motion[:, step - 1])
             outputs.append(frame)
+            if transport is not None:
+                displacement = transport["displacement"]
             h_prev, fed_skips = self.encoder(frame)
             if self.cfg.skips == "latest":
                 skips = fed_skips

@@ -1,6 +1,6 @@
 """How much the gripper path could give if its held gate were right: rollouts from the prior's
 mean on validation windows of whole actions, with each step's translation set to the gripper's
-commanded image motion (``VPGO._gripper_path``'s steps) where the segmentation says the gripper holds
+commanded image motion (``VPGO._gripper_motion``) where the segmentation says the gripper holds
 what moves (``vpgo.train.gripper_holds``, the gate's training label) and zero elsewhere; beside
 the simulator's displacement (``oracle_displacement.py``). Per window: held steps and the gated
 path's L1 error on displaced frames (pixels) against no displacement's; then PSNR inside the
@@ -26,7 +26,7 @@ from oracle_displacement import rollout_with, true_displacements  # noqa: E402  
 def gated_path(model, item: dict) -> tuple[torch.Tensor, torch.Tensor]:
     """(T - 1, 2) displacements back to the anchor along the held steps of the gripper's path, and
     the held label (T - 1,)."""
-    motion = model._gripper_path(item["states"][None], item["actions"][None], 2)[0].diff(dim=0)
+    motion = model._gripper_motion(item["states"][None], item["actions"][None], 2)[0]
     seen, mean_flow = mean_object_flow(item["object_flow"])
     held = (seen & (motion.norm(dim=1) > FLOWING) & gripper_holds(mean_flow, motion)).float()
     step = -held[:, None] * motion

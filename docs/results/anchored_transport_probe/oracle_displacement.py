@@ -42,11 +42,11 @@ def rollout_with(model, item: dict, displacements: torch.Tensor) -> torch.Tensor
     transport, original = model.decoder.transport, model.decoder.transport.forward
     wanted = iter(displacements[1:])  # predicted frames 2.. (frame 1 is context)
 
-    def forward(state, action, features, generated, anchor, anchor_features, previous, gripper=None):
+    def forward(state, action, features, generated, anchor, anchor_features, displacement, gripper_motion=None):
         target = next(wanted)[None].expand(len(state), 2)
         inputs = state, action, features, generated, anchor, anchor_features
-        translation = original(*inputs, previous, gripper)[1]["translation"]
-        return original(*inputs, {**(previous or {}), "displacement": target - translation}, gripper)
+        translation = original(*inputs, displacement, gripper_motion)[1]["translation"]
+        return original(*inputs, target - translation, gripper_motion)
 
     transport.forward = forward
     try:
