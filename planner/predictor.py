@@ -40,7 +40,6 @@ def check_model_fits(model, image_size: tuple[int, int], action_dim: int, source
         raise ModelMismatch(f"{source}: needs robot-state or label inputs, which planned futures do not have")
 
 
-
 def check_model_camera(model, intrinsics, position: np.ndarray, rotation: np.ndarray, source: str) -> None:
     """A model that carries along the gripper's path projects it through the camera it was
     trained with (``VPGOConfig.gripper_camera``); the environment's camera (``intrinsics`` at the
@@ -54,6 +53,7 @@ def check_model_camera(model, intrinsics, position: np.ndarray, rotation: np.nda
                             f"{np.round(trained[4:7], 3).tolist()} (fx {trained[0]:.2f}); the environment's camera "
                             f"is at {np.round(position, 3).tolist()} (fx {intrinsics.fx:.2f}); use a model "
                             "trained with this camera")
+
 
 @dataclass
 class Imagination:
