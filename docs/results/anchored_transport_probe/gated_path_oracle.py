@@ -18,9 +18,8 @@ import torch  # noqa: E402
 
 from collect.dataset import EpisodeDataset  # noqa: E402
 from vpgo.checkpoint import model_from_checkpoint  # noqa: E402
-from vpgo.metrics.frame import masked_psnr  # noqa: E402
 from vpgo.train import FLOWING, gripper_holds, mean_object_flow  # noqa: E402
-from oracle_displacement import rollout_with, true_displacements  # noqa: E402  (this folder)
+from oracle_displacement import add_scores, print_scores, rollout_with, true_displacements  # noqa: E402  (this folder)
 
 
 def gated_path(model, item: dict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -48,13 +47,9 @@ def main(checkpoint: str, data: str, count: int = 16) -> None:
             displaced = (item["object_displacement"][1:].nan_to_num().norm(dim=1) > 1.0).flatten(1).any(1)
             error = (gated[1:] - true[1:]).abs().sum(1)[displaced].mean()
             print(f"| {index} | {int(held.sum())} | {true[1:].abs().sum(1)[displaced].mean():.1f} | {error:.1f} |")
-            truth, mask = item["images"][2:], item["object_mask"][2:]
             for name, displacement in (("gated path", gated), ("true displacement", true)):
-                obj = masked_psnr(rollout_with(model, item, displacement), truth, mask)
-                scores.setdefault(f"{name}: object, displaced frames", []).append(obj[displaced & obj.isfinite()])
-                scores.setdefault(f"{name}: object, last frame", []).append(obj[-1:][obj[-1:].isfinite()])
-    for name, values in scores.items():
-        print(f"{name}: {torch.cat(values).mean():.2f} dB")
+                add_scores(scores, name, rollout_with(model, item, displacement), item, whole=False)
+    print_scores(scores)
 
 
 if __name__ == "__main__":

@@ -61,6 +61,25 @@ def predict(model, item: dict) -> torch.Tensor:
                          temperature=0)[0, 0]
 
 
+def add_scores(scores: dict[str, list[torch.Tensor]], name: str, frames: torch.Tensor, item: dict,
+               whole: bool = True) -> None:
+    """Adds the rollout ``frames`` of ``item``'s window to ``scores``: PSNR inside the moved objects'
+    masks over the frames where an object is displaced and at the last frame, and over the whole
+    frame (with ``whole``)."""
+    truth, mask = item["images"][2:], item["object_mask"][2:]
+    displaced = (item["object_displacement"][1:].nan_to_num().norm(dim=1) > 1.0).flatten(1).any(1)
+    obj = masked_psnr(frames, truth, mask)
+    scores.setdefault(f"{name}: object, displaced frames", []).append(obj[displaced & obj.isfinite()])
+    scores.setdefault(f"{name}: object, last frame", []).append(obj[-1:][obj[-1:].isfinite()])
+    if whole:
+        scores.setdefault(f"{name}: whole frame", []).append(psnr(frames, truth))
+
+
+def print_scores(scores: dict[str, list[torch.Tensor]]) -> None:
+    for name, values in scores.items():
+        print(f"{name}: {torch.cat(values).mean():.2f} dB")
+
+
 def main(checkpoint: str, data: str, count: int = 16) -> None:
     model = model_from_checkpoint(checkpoint).eval()
     windows = EpisodeDataset([data], "val", 2, 43, model.cfg.image_size, object_flow=True, starts="action")
@@ -69,9 +88,7 @@ def main(checkpoint: str, data: str, count: int = 16) -> None:
     with torch.no_grad():
         for index in range(min(count, len(windows))):
             item = windows[index]
-            truth, mask = item["images"][2:], item["object_mask"][2:]
-            displaced = (item["object_displacement"][1:].nan_to_num().norm(dim=1) > 1.0).flatten(1).any(1)
-            rollouts = {"copy last frame": item["images"][1:2].expand_as(truth),
+            rollouts = {"copy last frame": item["images"][1:2].expand_as(item["images"][2:]),
                         "model": predict(model, item)}
             if model.cfg.transport:
                 rollouts["model, true displacement"] = rollout_with(model, item, true_displacements(item))
@@ -79,12 +96,8 @@ def main(checkpoint: str, data: str, count: int = 16) -> None:
                 rollouts["model, commanded path's displacement"] = rollout_with(
                     model, item, commanded_displacements(item, path))
             for name, frames in rollouts.items():
-                obj = masked_psnr(frames, truth, mask)
-                scores.setdefault(f"{name}: object, displaced frames", []).append(obj[displaced & obj.isfinite()])
-                scores.setdefault(f"{name}: object, last frame", []).append(obj[-1:][obj[-1:].isfinite()])
-                scores.setdefault(f"{name}: whole frame", []).append(psnr(frames, truth))
-    for name, values in scores.items():
-        print(f"{name}: {torch.cat(values).mean():.2f} dB")
+                add_scores(scores, name, frames, item)
+    print_scores(scores)
 
 
 if __name__ == "__main__":
