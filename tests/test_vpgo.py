@@ -401,6 +401,29 @@ def test_the_transport_head_learns_at_its_own_rate(episode_dir, tmp_path):
     assert changed and all(k.startswith("decoder.transport.") for k in changed)
 
 
+def test_the_held_gate_is_weighted_as_the_blend_unless_given_its_own_weight(episode_dir, tmp_path):
+    from vpgo.train import loss_terms
+
+    cfg = replace(run_config(episode_dir, tmp_path, context=2, horizon=3), transport=True)
+    model = VPGO(replace(cfg.model_config(), gripper_camera=FRONT_CAMERA))
+    images, actions, states, labels = batch(2, 5)
+    states[..., :3] = torch.tensor([0.55, 0.05, 0.25])
+    flow = torch.full((2, 4, 2, 48, 64), float("nan"))
+    flow[:, :, :, 20:30, 30:40] = 1.0
+    data = {"images": images, "actions": actions * model.action_scale, "states": states, "labels": labels,
+            "object_flow": flow, "object_displacement": flow}
+
+    def loss(**weights) -> dict[str, torch.Tensor]:
+        torch.manual_seed(0)
+        return loss_terms(model, data, replace(cfg, flow_weight=1.0, **weights))
+
+    base, both, held_only = loss(), loss(carry_weight=0.5), loss(carry_weight=0.0, held_weight=0.5)
+    assert (both["loss"] - base["loss"]).item() == pytest.approx(0.5 * (both["carry_nll"] + both["held_nll"]).item(),
+                                                                 rel=1e-4)
+    assert held_only["held_nll"] > 0 and (held_only["loss"] - base["loss"]).item() == pytest.approx(
+        0.5 * held_only["held_nll"].item(), rel=1e-4)
+
+
 def test_flow_and_carry_weights_teach_the_transport_the_carried_objects_motion(episode_dir, tmp_path):
     from vpgo.train import loss_terms
 

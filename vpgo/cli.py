@@ -124,6 +124,8 @@ def train_config(argv: list[str] | None = None) -> TrainConfig:
                       help="with --transport: weight of its translation's error (pixels) against the objects' true motion")
     long.add_argument("--carry-weight", type=float, default=default["carry_weight"],
                       help="with --transport: weight of its blend's classification of displaced object pixels")
+    long.add_argument("--held-weight", type=float, default=default["held_weight"],
+                      help="with --gripper-path: weight of the held gate's classification (default: --carry-weight)")
     long.add_argument("--action-offsets", action="store_true",
                       help="also condition on the actions' running sum: where the arm was sent")
     long.add_argument("--val-samples", type=int, default=default["val_samples"],
@@ -133,9 +135,11 @@ def train_config(argv: list[str] | None = None) -> TrainConfig:
     if not 0 <= args.own_frames <= 1:
         parser.error(f"--own-frames must be a probability in [0, 1], got {args.own_frames}")
     if min(args.curriculum, args.own_frames_ramp, args.change_weight, args.object_weight, args.free_bits,
-           args.flow_weight, args.carry_weight) < 0 or args.val_samples < 1 or args.transport_lr_scale <= 0:
+           args.flow_weight, args.carry_weight, args.held_weight or 0) < 0 or args.val_samples < 1 \
+            or args.transport_lr_scale <= 0:
         parser.error("--curriculum, --own-frames-ramp, --change-weight, --object-weight, --free-bits, "
-                     "--flow-weight and --carry-weight must be >= 0, --val-samples >= 1, --transport-lr-scale > 0")
+                     "--flow-weight, --carry-weight and --held-weight must be >= 0, --val-samples >= 1, "
+                     "--transport-lr-scale > 0")
     if args.steps < 1 or args.batch_size < 1 or args.context < 1 or args.horizon < 1:
         parser.error("--steps, --batch-size, --context and --horizon must be at least 1")
     return TrainConfig(**_config_fields(TrainConfig, args), data=tuple(args.data), lerobot=lerobot_keys(args))

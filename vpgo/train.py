@@ -23,7 +23,8 @@ counts at least this much, so the latent is not pushed to carry nothing); the mo
 the L1 error, in pixels, of each step's translation against the simulator's object motion,
 and the blend's error as a classifier of displaced object pixels, ``transport_terms``; a
 warp's gradient alone reaches about a pixel, so an unsupervised transport learns to copy the
-still scene instead of carrying).
+still scene instead of carrying); ``held_weight`` (with ``gripper_path``: the held gate's error
+as a classifier, ``carry_weight``'s unless given).
 """
 
 from __future__ import annotations
@@ -95,6 +96,7 @@ class TrainConfig:
     free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
     flow_weight: float = 0.0  # weight of the transport translation's error against the objects' flow (needs transport)
     carry_weight: float = 0.0  # weight of the blend's classification of displaced object pixels (needs transport)
+    held_weight: float | None = None  # weight of the held gate's classification (gripper path); None: carry_weight
     val_samples: int = 4  # prior samples per validation window (best minus average)
     cache: bool = False
     progress: bool = True
@@ -198,10 +200,11 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     penalised = kl_per_frame.clamp(min=cfg.free_bits).mean() / target[0, 0].numel()
     terms = {"loss": reconstruction + cfg.beta * penalised, "l1": plain, "kl": kl,
              "kl_nats_per_frame": kl_per_frame.mean()}
-    if cfg.flow_weight or cfg.carry_weight:
+    held_weight = cfg.carry_weight if cfg.held_weight is None else cfg.held_weight
+    if cfg.flow_weight or cfg.carry_weight or held_weight:
         terms.update(transport_terms(out, batch))
-        terms["loss"] = terms["loss"] + cfg.flow_weight * terms["flow_px"] + cfg.carry_weight * (
-            terms["carry_nll"] + terms.get("held_nll", 0))
+        terms["loss"] = (terms["loss"] + cfg.flow_weight * terms["flow_px"] + cfg.carry_weight * terms["carry_nll"]
+                         + held_weight * terms.get("held_nll", 0))
     return terms
 
 
@@ -345,8 +348,8 @@ def setup(cfg: TrainConfig) -> TrainingState:
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
                                cache=cfg.cache, object_masks=cfg.object_weight > 0,
-                               object_flow=cfg.flow_weight + cfg.carry_weight > 0, starts=cfg.windows,
-                               lerobot=cfg.lerobot)
+                               object_flow=cfg.flow_weight + cfg.carry_weight + (cfg.held_weight or 0) > 0,
+                               starts=cfg.windows, lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
                              object_masks=True, starts=cfg.windows, lerobot=cfg.lerobot)
     if len(train_set) < cfg.batch_size * world:
