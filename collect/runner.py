@@ -35,8 +35,18 @@ class CollectionStopped(Exception):
     """A signal stopped the collection; every episode file under its final name is complete."""
 
 
-def _raise_stopped(signum: int, _frame) -> None:
-    raise CollectionStopped(signal.Signals(signum).name)
+def _pooled(stream, stopped: list[str]):
+    """A pool's results as they come, stopping between them once ``stopped`` names a signal: a
+    signal handler that raised inside the pool's wait would break its lock (a traceback, not a
+    one-line stop)."""
+    while not stopped:
+        try:
+            yield stream.next(timeout=0.2)
+        except StopIteration:
+            return
+        except mp.TimeoutError:
+            pass
+    raise CollectionStopped(stopped[0])
 
 
 def _ignore_sigint() -> None:
@@ -130,14 +140,21 @@ def collect(cfg: CollectConfig, progress: bool = True) -> dict:
     bar = tqdm(total=len(indices), initial=len(indices) - len(todo), disable=not progress, unit="ep",
                desc=f"collect {cfg.policy}", smoothing=0.05)
     jobs = [(cfg, i) for i in todo]
+    stopped: list[str] = []
+
+    def stop(signum: int, _frame) -> None:
+        if pool is None:  # collecting in this thread: stop at once
+            raise CollectionStopped(signal.Signals(signum).name)
+        stopped.append(signal.Signals(signum).name)
+
     if cfg.workers <= 1:
         stream = map(_collect_one, jobs)
         pool = None
     else:
         pool = mp.get_context("spawn").Pool(cfg.workers, initializer=_ignore_sigint)
-        stream = pool.imap_unordered(_collect_one, jobs)
+        stream = _pooled(pool.imap_unordered(_collect_one, jobs), stopped)
     stoppable = threading.current_thread() is threading.main_thread()
-    previous = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGINT, signal.SIGTERM)} if stoppable else {}
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)} if stoppable else {}
     try:
         for result in stream:
             results.append(result)

@@ -422,6 +422,8 @@ def test_the_held_gate_is_weighted_as_the_blend_unless_given_its_own_weight(epis
                                                                  rel=1e-4)
     assert held_only["held_nll"] > 0 and (held_only["loss"] - base["loss"]).item() == pytest.approx(
         0.5 * held_only["held_nll"].item(), rel=1e-4)
+    with pytest.raises(ValueError, match="--held-weight .* add --gripper-path"):
+        train(replace(cfg, held_weight=0.5))
 
 
 def test_flow_and_carry_weights_teach_the_transport_the_carried_objects_motion(episode_dir, tmp_path):

@@ -134,9 +134,9 @@ def train_config(argv: list[str] | None = None) -> TrainConfig:
     args = parser.parse_args(argv)
     if not 0 <= args.own_frames <= 1:
         parser.error(f"--own-frames must be a probability in [0, 1], got {args.own_frames}")
-    if min(args.curriculum, args.own_frames_ramp, args.change_weight, args.object_weight, args.free_bits,
-           args.flow_weight, args.carry_weight, args.held_weight or 0) < 0 or args.val_samples < 1 \
-            or args.transport_lr_scale <= 0:
+    weights = (args.curriculum, args.own_frames_ramp, args.change_weight, args.object_weight, args.free_bits,
+               args.flow_weight, args.carry_weight, args.held_weight or 0)
+    if min(weights) < 0 or args.val_samples < 1 or args.transport_lr_scale <= 0:
         parser.error("--curriculum, --own-frames-ramp, --change-weight, --object-weight, --free-bits, "
                      "--flow-weight, --carry-weight and --held-weight must be >= 0, --val-samples >= 1, "
                      "--transport-lr-scale > 0")

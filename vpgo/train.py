@@ -345,6 +345,8 @@ def setup(cfg: TrainConfig) -> TrainingState:
     if (cfg.flow_weight or cfg.carry_weight or cfg.gripper_path or cfg.transport_only) and not model_cfg.transport:
         raise ValueError("--flow-weight, --carry-weight, --gripper-path and --transport-only are parts of pixel "
                          "transport: add --transport")
+    if cfg.held_weight and not cfg.gripper_path:
+        raise ValueError("--held-weight weights the gripper path's held gate: add --gripper-path")
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
                                cache=cfg.cache, object_masks=cfg.object_weight > 0,
