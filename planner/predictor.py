@@ -44,10 +44,12 @@ def check_model_camera(model, intrinsics, position: np.ndarray, rotation: np.nda
     """A model that carries along the gripper's path projects it through the camera it was
     trained with (``VPGOConfig.gripper_camera``); the environment's camera (``intrinsics`` at the
     model's image size, world-frame ``position`` in m and ``rotation``) must be that one."""
+    from vpgo.model import gripper_camera
+
     trained = getattr(getattr(model, "cfg", None), "gripper_camera", ())
     if not trained:
         return
-    ours = np.array([intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, *position, *np.ravel(rotation)])
+    ours = np.array(gripper_camera(intrinsics, position, np.asarray(rotation)))
     if not np.allclose(ours, trained, atol=1e-3):
         raise ModelMismatch(f"{source}: carries along the gripper's path through its training camera at "
                             f"{np.round(trained[4:7], 3).tolist()} (fx {trained[0]:.2f}); the environment's camera "

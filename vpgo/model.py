@@ -229,6 +229,13 @@ class Transport(nn.Module):
         return frame, {"translation": translation, "displacement": displacement, "carried": weights[:, 2], **outputs}
 
 
+def gripper_camera(intrinsics, position, rotation) -> tuple[float, ...]:
+    """A ``VPGOConfig.gripper_camera``: ``intrinsics`` (fx, fy, cx, cy at the model's image size),
+    world-frame ``position`` (3,; m) and ``rotation`` (3, 3), row-major."""
+    return tuple(float(x) for x in (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy,
+                                    *position, *rotation.ravel()))
+
+
 def project(points: torch.Tensor, camera: tuple[float, ...]) -> torch.Tensor:
     """Pixel coordinates (..., 2) as (x, y) of world points (..., 3; m) through ``camera``, a
     ``VPGOConfig.gripper_camera`` (``sim.camera.project_points``'s convention)."""

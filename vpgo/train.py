@@ -50,7 +50,7 @@ from collect.files import atomic_write
 from vpgo.checkpoint import FINE_TUNABLE, check_same_config, load_checkpoint, load_fine_tuned, save_checkpoint
 from vpgo.device import resolve_device
 from vpgo.metrics import masked_psnr, psnr
-from vpgo.model import CONFIGS, VPGO, VPGOConfig
+from vpgo.model import CONFIGS, VPGO, VPGOConfig, gripper_camera
 
 
 @dataclass(frozen=True)
@@ -101,6 +101,10 @@ class TrainConfig:
     cache: bool = False
     progress: bool = True
     lerobot: LeRobotKeys = LeRobotKeys()  # which features of LeRobotDataset folders in data
+
+    @property
+    def held_nll_weight(self) -> float:
+        return self.carry_weight if self.held_weight is None else self.held_weight
 
     def model_config(self) -> VPGOConfig:
         from collect.episode import ELEMENT_VOCABULARY
@@ -200,11 +204,10 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     penalised = kl_per_frame.clamp(min=cfg.free_bits).mean() / target[0, 0].numel()
     terms = {"loss": reconstruction + cfg.beta * penalised, "l1": plain, "kl": kl,
              "kl_nats_per_frame": kl_per_frame.mean()}
-    held_weight = cfg.carry_weight if cfg.held_weight is None else cfg.held_weight
-    if cfg.flow_weight or cfg.carry_weight or held_weight:
+    if cfg.flow_weight or cfg.carry_weight or cfg.held_nll_weight:
         terms.update(transport_terms(out, batch))
         terms["loss"] = (terms["loss"] + cfg.flow_weight * terms["flow_px"] + cfg.carry_weight * terms["carry_nll"]
-                         + held_weight * terms.get("held_nll", 0))
+                         + cfg.held_nll_weight * terms.get("held_nll", 0))
     return terms
 
 
@@ -350,7 +353,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
                                cache=cfg.cache, object_masks=cfg.object_weight > 0,
-                               object_flow=cfg.flow_weight + cfg.carry_weight + (cfg.held_weight or 0) > 0,
+                               object_flow=cfg.flow_weight + cfg.carry_weight + cfg.held_nll_weight > 0,
                                starts=cfg.windows, lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
                              object_masks=True, starts=cfg.windows, lerobot=cfg.lerobot)
@@ -358,9 +361,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
     if cfg.gripper_path:
-        intrinsics, position, rotation = train_set.camera()
-        numbers = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, *position, *rotation.ravel())
-        model_cfg = replace(model_cfg, gripper_camera=tuple(map(float, numbers)))
+        model_cfg = replace(model_cfg, gripper_camera=gripper_camera(*train_set.camera()))
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
     model = VPGO(model_cfg).to(device)
     if cfg.transport_only:  # no gradients through the frozen body: cheaper steps
