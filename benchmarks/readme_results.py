@@ -35,11 +35,13 @@ def simulation(r: dict) -> str:
 
 
 def collection(r: dict) -> str:
-    hours = 5000 / r["episodes_per_second"] / 60
+    hours = 5000 / r["episodes_per_second"] / 3600
+    frames = r["frames"] / r["episodes"]
     return (f"- **Collection** (`collect-episodes --n {r['config']['n']} --workers {r['config']['workers']}`, "
             f"2-core machine): grasp success {100 * r['grasp_success_rate']:.1f} % "
             f"({r['grasp_successes']}/{r['grasp_attempts']}), {r['physics_failures']} physics failures, "
-            f"{r['episodes_per_second']:.2f} episodes/s, so 5,000 episodes take about {hours:.0f} min.")
+            f"{frames:.1f} frames per episode, {r['episodes_per_second']:.2f} episodes/s, so 5,000 episodes "
+            f"take about {hours:.1f} h.")
 
 
 def training(r: dict) -> str:
