@@ -42,15 +42,27 @@ def test_smoke_pipeline_end_to_end(tmp_path, capsys):
     assert all(line.startswith("[") and " done: " in line for line in lines[:-1]), lines
 
 
+@pytest.fixture(scope="module")
+def smoke_grasp_data(tmp_path_factory) -> str:
+    """The smoke scale's grasp episodes, collected once for the experiment tests (``--grasp-data``)."""
+    from collect.runner import CollectConfig, collect
+    from scripts.scales import SCALES
+
+    out = tmp_path_factory.mktemp("smoke_grasp")
+    collect(CollectConfig(n=SCALES["smoke"].grasp_episodes, out=out, seed=0), progress=False)
+    return str(out)
+
+
 @pytest.mark.slow
-def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tmp_path):
+def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tmp_path, smoke_grasp_data):
     import subprocess
 
     root = Path(__file__).resolve().parents[1]
 
     def experiment(name: str) -> str:
         return subprocess.run([sys.executable, "-m", f"scripts.experiments.{name}", "--scale", "smoke", "--out",
-                               str(tmp_path)], check=True, capture_output=True, text=True, cwd=root).stdout
+                               str(tmp_path), "--grasp-data", smoke_grasp_data], check=True, capture_output=True,
+                              text=True, cwd=root).stdout
 
     experiment("a5_finetuning")
     table = (tmp_path / "a5_finetuning.md").read_text()
@@ -85,14 +97,16 @@ def test_each_foresight_option_reaches_the_training_config():
 
 
 @pytest.mark.slow
-def test_the_foresight_experiment_trains_and_scores_its_options_for_whole_actions(tmp_path, monkeypatch):
+def test_the_foresight_experiment_trains_and_scores_its_options_for_whole_actions(tmp_path, monkeypatch,
+                                                                                    smoke_grasp_data):
     from scripts.experiments import foresight
 
-    # Two variants that differ in every option; the test above covers the flags of the rest.
-    variants = dict(list(foresight.VARIANTS.items())[:2])
+    # One variant end to end (skips from the latest frame, change-weighted L1, free bits: none
+    # of them the paper's); the test above covers the flags of the rest.
+    variants = dict(list(foresight.VARIANTS.items())[1:2])
     monkeypatch.setattr(foresight, "VARIANTS", variants)
-    monkeypatch.setattr(sys, "argv", [foresight.__file__, "--scale", "smoke", "--out", str(tmp_path)])  # names the table
-    foresight.main()
+    monkeypatch.setattr(sys, "argv", [foresight.__file__])  # names the table
+    foresight.main(["--scale", "smoke", "--out", str(tmp_path), "--grasp-data", smoke_grasp_data])
     table = (tmp_path / "foresight.md").read_text()
     assert all(f"| {name} | " in table for name in variants)
     for index, options in enumerate(variants.values()):
