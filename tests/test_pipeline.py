@@ -85,6 +85,20 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
     assert "train-vpgo" not in log and "collect-episodes" not in log and "| final goal |" in log
 
 
+def test_a_finished_experiment_model_is_reused_without_collecting_its_data(tmp_path):
+    from scripts.experiments.common import parser, train
+
+    args = parser("").parse_args(["--out", str(tmp_path)])
+    final = tmp_path / "pretrain" / "final.pt"  # e.g. a committed model copied back (runs/README.md)
+    final.parent.mkdir()
+    final.touch()
+
+    def collect_random_data() -> str:
+        raise AssertionError("collected data for a model that is already trained")
+
+    assert train(args, "pretrain", collect_random_data) == final
+
+
 def test_each_foresight_option_reaches_the_training_config():
     from scripts.experiments.foresight import HORIZON, VARIANTS, flags
     from vpgo.cli import train_config

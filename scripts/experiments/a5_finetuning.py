@@ -12,7 +12,7 @@ if __name__ == "__main__":
     grasp = data(args, "grasp")
 
     def finetuned():
-        pretrained = train(args, "pretrain", data(args, "random"))
+        pretrained = train(args, "pretrain", lambda: data(args, "random"))
         return train(args, "finetune", grasp, ["--init", str(pretrained)])
 
     models = {"from scratch": evaluate(args, BASELINE, lambda: train(args, BASELINE, grasp), grasp)["results"]["model"],

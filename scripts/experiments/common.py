@@ -55,11 +55,14 @@ def data(args, policy: str) -> str:
     return str(folder)
 
 
-def train(args, name: str, data_dir: str, extra: list[str] = (), steps: int | None = None) -> Path:
-    """A model trained at the scale (``extra`` flags come last, so they override); reused when done."""
+def train(args, name: str, data_dir: str | Callable[[], str], extra: list[str] = (),
+          steps: int | None = None) -> Path:
+    """A model trained at the scale (``extra`` flags come last, so they override); reused when done
+    (a callable ``data_dir`` is called, collecting the data, only when the model is not there yet)."""
     scale, run_dir = SCALES[args.scale], args.out / name
     final = run_dir / "final.pt"
     if not final.is_file():
+        data_dir = data_dir() if callable(data_dir) else data_dir
         resume = ["--resume"] if (run_dir / "checkpoint.pt").is_file() else []
         run([str(BIN / "train-vpgo"), "--data", data_dir, "--out", str(run_dir), "--config", scale.config,
              "--steps", str(steps or scale.pretrain_steps), "--batch-size", str(scale.batch_size), "--seed", "0",
