@@ -81,8 +81,10 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
     for model in tmp_path.glob("*/*.pt"):
         model.unlink()
     shutil.rmtree(tmp_path / "data" / "random")
+    (tmp_path / "scratch" / "evaluation" / "predictions.png").unlink()  # an evaluation kept without its picture
     log = experiment("a5_finetuning")
     assert "train-vpgo" not in log and "collect-episodes" not in log and "| final goal |" in log
+    assert "From scratch: no picture" in log and "![finetune](predictions_finetune.png)" in log
 
 
 def test_a_finished_experiment_model_is_reused_without_collecting_its_data(tmp_path):

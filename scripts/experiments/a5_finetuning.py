@@ -17,8 +17,13 @@ if __name__ == "__main__":
 
     models = {"from scratch": evaluate(args, BASELINE, lambda: train(args, BASELINE, grasp), grasp)["results"]["model"],
               "fine-tuned": evaluate(args, "finetune", finetuned, grasp)["results"]["model"]}
-    for name in (BASELINE, "finetune"):  # the qualitative comparison (the paper's Fig. A5)
-        shutil.copy(args.out / name / "evaluation" / "predictions.png", args.out / f"predictions_{name}.png")
-    write(args, "A5: fine-tuning vs from scratch, per stage (average of N)", stage_comparison_table(models) +
-          f"\n\nFrom scratch:\n\n![scratch](predictions_{BASELINE}.png)\n\n"
-          "Pre-trained on random exploration, fine-tuned:\n\n![fine-tuned](predictions_finetune.png)")
+    pictures = []  # the qualitative comparison (the paper's Fig. A5), where the evaluations kept theirs
+    for name, caption in ((BASELINE, "From scratch"), ("finetune", "Pre-trained on random exploration, fine-tuned")):
+        picture = args.out / name / "evaluation" / "predictions.png"
+        if picture.is_file():
+            shutil.copy(picture, args.out / f"predictions_{name}.png")
+            pictures.append(f"{caption}:\n\n![{name}](predictions_{name}.png)")
+        else:
+            pictures.append(f"{caption}: no picture, its evaluation was reused without `{picture}`.")
+    write(args, "A5: fine-tuning vs from scratch, per stage (average of N)",
+          "\n\n".join([stage_comparison_table(models), *pictures]))
