@@ -38,7 +38,7 @@ from planner.cost import COSTS, goal_cost
 from planner.goals import judge, read_goal_image, run_semantic_action, start_episode
 from planner.mpc import MPCConfig, VisualMPC
 from planner.run import load_planning_model
-from planner.semantic import SemanticPlanner, movement_batch
+from planner.semantic import SemanticPlanner, movement_batch, with_prior
 from sim.env import PandaHeapEnv
 
 
@@ -128,27 +128,45 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates
     return rows
 
 
-def summarise(rows: list[dict]) -> str:
+def ranking_row(by_seed: dict[int, list[dict]], name: str, source: str, score) -> str:
+    """One table row: ``score(candidates)`` gives each task's candidates' costs (lowest first-ranked)."""
+    rho, wins, errors = [], 0, []
+    for candidates in by_seed.values():
+        costs = score(candidates)
+        error = np.array([max(c["moved_object_error"], c["max_other_error"]) for c in candidates])
+        rho.append(spearmanr(costs, error).statistic)
+        first = candidates[int(np.argmin(costs))]
+        wins += first["success"]
+        errors.append(first["moved_object_error"] * 100)
+    return f"| {name} | {source} frames | {np.nanmean(rho):+.2f} | {wins}/{len(by_seed)} | {np.median(errors):.1f} |"
+
+
+def summarise(rows: list[dict], prior_weights: tuple[float, ...] = ()) -> str:
+    """The table; each of ``prior_weights`` adds the predicted costs with the planner's goal-image
+    prior of that weight (centred on the central proposal, scaled by the task's median cost)."""
     seeds = sorted({r["seed"] for r in rows})
-    by_seed = {s: [r for r in rows if r["seed"] == s] for s in seeds}
+    by_seed = {s: sorted((r for r in rows if r["seed"] == s), key=lambda r: r["candidate"]) for s in seeds}
     lines = [f"{len(seeds)} tasks, {len(rows) // max(1, len(seeds))} candidates each. "
              f"Any candidate succeeds on {sum(any(r['success'] for r in c) for c in by_seed.values())} tasks; "
              f"the central proposal (the no-model baseline's choice) on "
              f"{sum(c[0]['success'] for c in by_seed.values())}.", "",
              "| cost | scored on | Spearman with real moved-object error (mean over tasks) | first-ranked succeeds | "
              "first-ranked error, median (cm) |", "|---|---|---|---|---|"]
+
+    def costs(candidates: list[dict], source: str, kind: str) -> np.ndarray:
+        return np.array([c[source][kind] for c in candidates])
+
+    def prior(candidates: list[dict], kind: str, weight: float) -> np.ndarray:
+        predicted, thetas = costs(candidates, "predicted", kind), np.array([c["theta"] for c in candidates])
+        return with_prior(predicted, thetas, thetas[0, :4], weight, float(np.median(predicted)))
+
     for source in ("predicted", "real"):
         for kind in COSTS:
-            rho, wins, errors = [], 0, []
-            for candidates in by_seed.values():
-                costs = np.array([c[source][kind] for c in candidates])
-                error = np.array([max(c["moved_object_error"], c["max_other_error"]) for c in candidates])
-                rho.append(spearmanr(costs, error).statistic)
-                first = candidates[int(np.argmin(costs))]
-                wins += first["success"]
-                errors.append(first["moved_object_error"] * 100)
-            lines.append(f"| {kind} | {source} frames | {np.nanmean(rho):+.2f} | {wins}/{len(seeds)} | "
-                         f"{np.median(errors):.1f} |")
+            lines.append(ranking_row(by_seed, kind, source, lambda c: costs(c, source, kind)))
+        for weight in prior_weights if source == "predicted" else ():
+            for kind in COSTS:
+                lines.append(ranking_row(by_seed, f"{kind} + prior {weight:g}", source,
+                                         lambda c: prior(c, kind, weight)))
     return "\n".join(lines)
 
 
@@ -166,10 +184,16 @@ def main() -> None:
     parser.add_argument("--real-from", type=Path, default=None,
                         help="an earlier probe's candidates.jsonl (same tasks and candidates) whose real outcomes "
                              "are reused, so only this model's predictions are computed")
+    parser.add_argument("--prior-weights", default="0.5,1",
+                        help="comma-separated weights of the planner's goal-image prior to rank with as well")
     args = parser.parse_args()
     if args.real_from is not None and not args.real_from.is_file():
         parser.error(f"--real-from {args.real_from}: no such file; give an earlier probe's candidates.jsonl")
 
+    try:
+        weights = tuple(float(w) for w in args.prior_weights.split(",") if w.strip())
+    except ValueError:
+        parser.error(f"--prior-weights {args.prior_weights!r}: expected comma-separated numbers, e.g. 0.5,1")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = PandaHeapEnv()
@@ -191,7 +215,7 @@ def main() -> None:
     reused = f"Real outcomes read from `{args.real_from}`. " if args.real_from else ""
     text = (f"Ranking probe, model `{recorded_path(checkpoint)}`, {describe_machine()}. "
             f"Command: `{invocation()}`\n\n{reused}Candidates vary in: {VARY_MEANING[args.vary]}.\n\n"
-            f"{summarise([r for r in rows if r['seed'] in seeds])}")
+            f"{summarise([r for r in rows if r['seed'] in seeds], weights)}")
     print(text)
     (out / "summary.md").write_text(text + "\n")
 

@@ -150,6 +150,8 @@ def main() -> None:
     parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost, help="the planners' goal cost")
     parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
+    parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
+                        help="the semantic planners' goal-image prior (planner.semantic); 0 ranks by the model alone")
     parser.add_argument("--replan-after", default="lift",
                         help="elements after which the planner 'semantic-replan' replans the target")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
@@ -160,6 +162,7 @@ def main() -> None:
     env = PandaHeapEnv()
     model, checkpoint = load_planning_model(args.checkpoint, "cpu", env.config.image_size)
     cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost, temperature=args.temperature)
+    cfg = replace(cfg, semantic=replace(cfg.semantic, prior_weight=args.prior_weight))
     if args.sequence_samples:
         cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),
                       icem=replace(cfg.icem, samples=args.sequence_samples))

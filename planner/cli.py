@@ -32,6 +32,9 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--proposals", choices=PROPOSALS, default=MPCConfig().semantic.proposals,
                         help="semantic: first-iteration grasp points and targets read from the goal image, "
                              "or uniform")
+    parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
+                        help="semantic: cost per (10 cm)^2 from the goal image's central proposal, in median "
+                             "costs; 0 ranks by the model alone")
     parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost)
     parser.add_argument("--radius", type=float, default=SUCCESS_RADIUS, help="success radius (m)")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
@@ -39,8 +42,8 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
                         help="of the model's predictions: bf16 autocast (faster) or fp32")
     parser.add_argument("--out", required=True, help="output directory")
     args = parser.parse_args(argv)
-    if args.max_steps < 1 or (args.samples is not None and args.samples < 2):
-        parser.error("--max-steps must be at least 1 and --samples at least 2")
+    if args.max_steps < 1 or (args.samples is not None and args.samples < 2) or args.prior_weight < 0:
+        parser.error("--max-steps must be at least 1, --samples at least 2 and --prior-weight at least 0")
 
     from planner.run import run_visual_mpc
     from vpgo.checkpoint import CheckpointError
@@ -50,7 +53,7 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
-                  semantic=replace(cfg.semantic, **semantic, proposals=args.proposals,
+                  semantic=replace(cfg.semantic, **semantic, proposals=args.proposals, prior_weight=args.prior_weight,
                                    replan_after=parse_element_names(args.replan_after)))
     try:
         input_file("--goal", args.goal, "an RGB goal image (PNG)")

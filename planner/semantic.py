@@ -9,6 +9,9 @@ from what differs between the current and the goal image (:mod:`planner.proposal
 their centre among them (what the no-model baseline executes), or, with
 ``proposals="uniform"`` or nothing to read, grasp points uniformly from the point
 cloud and targets from the workspace; later ones refit a Gaussian to the elites.
+With a ``prior_weight``, the goal image stays in the cost too: a candidate pays for its
+distance from the proposals' centre, so the model's ranking moves the plan only as far
+as its predicted gain outweighs what the image says.
 
 Replanning part-way (``plan(..., committed=action, from_element=k)``) keeps what the
 executed elements committed to (grasp point, yaw, opening) and searches the target
@@ -41,6 +44,10 @@ class SemanticPlannerConfig:
     proposals: str = "goal"  # first-iteration grasp points and targets: "goal" (read from the image) or "uniform"
     kind: str = "grasp_and_move"
     replan_after: tuple[str, ...] = ()  # element names after which the rest is replanned, e.g. ("lift",)
+    # Weight of the goal image's prior: each candidate's cost gains this many times the first
+    # iteration's median cost per (PRIOR_LENGTH)^2 of squared distance of its grasp and target
+    # from the proposals' centre. 0 ranks by the model alone.
+    prior_weight: float = 0.0
 
 
 @dataclass
@@ -49,7 +56,7 @@ class SemanticPlan:
     movements: list[Movement]  # of elements from_element.. of the action
     from_element: int
     predicted: torch.Tensor | None  # (T, 3, H, W): the best candidate's first model sample; None unpredicted
-    cost: float
+    cost: float  # what the search minimised: the model's cost, plus the prior's with a prior_weight
     rollouts: int
     seconds: float
     costs_per_iteration: list[float]
@@ -71,6 +78,14 @@ def movement_batch(movements: list[list[Movement]]) -> np.ndarray:
 
 
 PROPOSALS = ("goal", "uniform")
+PRIOR_LENGTH = 0.1  # m: the prior's distance unit
+
+
+def with_prior(costs: np.ndarray, thetas: np.ndarray, anchor: np.ndarray, weight: float, scale: float) -> np.ndarray:
+    """``costs`` (N,) plus the goal image's prior: ``weight * scale`` per PRIOR_LENGTH^2 of squared
+    distance of the candidates' first ``len(anchor)`` parameters (m) from ``anchor``."""
+    distance = (((thetas[:, : len(anchor)] - anchor) / PRIOR_LENGTH) ** 2).sum(1)
+    return costs + weight * scale * distance
 
 
 def medoid(points: np.ndarray, at_most: int = 400) -> np.ndarray:
@@ -128,6 +143,17 @@ class SemanticPlanner:
             thetas[0] = self.central_theta(env, points, proposals)
         return thetas
 
+    def prior_anchor(self, env: PandaHeapEnv, points: np.ndarray, proposals: Proposals | None,
+                     committed: SemanticAction | None) -> np.ndarray | None:
+        """Where the goal image's prior is centred, in the searched parameters: grasp and target
+        xy (m) of the proposals' centre, only the target when the grasp is committed; None
+        without a prior."""
+        if not self.cfg.prior_weight or proposals is None:
+            return None
+        if committed is None:
+            return self.central_theta(env, points, proposals)[:4]
+        return medoid(proposals.target_points[:, :2]) if len(proposals.target_points) else None
+
     def central_proposal(self, env: PandaHeapEnv, frame: np.ndarray) -> SemanticPlan | None:
         """The goal image's most central proposal, unpredicted (the no-model baseline); None
         when the heap looks empty."""
@@ -179,7 +205,8 @@ class SemanticPlanner:
             def make(theta: np.ndarray) -> SemanticAction:
                 return replace(committed, target_point=self.target(env, theta))
         remaining = SemanticActionType(kind.name, kind.elements[from_element:])
-        best, rollouts, history = None, 0, []
+        anchor = self.prior_anchor(env, points, proposals, committed)
+        best, rollouts, history, scale = None, 0, [], None
         for iteration in range(cfg.iterations):
             if iteration:
                 thetas = mean + std * rng.standard_normal(thetas.shape)
@@ -188,6 +215,9 @@ class SemanticPlanner:
             predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements),
                                                   env.ee_state())
             costs = self.cost(predicted).numpy()
+            if anchor is not None:
+                scale = float(np.median(costs)) if scale is None else scale
+                costs = with_prior(costs, thetas, anchor, cfg.prior_weight, scale)
             rollouts += len(thetas)
             order = np.argsort(costs)
             elites = thetas[order[: cfg.elites]]

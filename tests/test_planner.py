@@ -184,6 +184,30 @@ def test_semantic_replanning_keeps_the_grasp_and_searches_only_the_rest(goal_tas
     env.close()
 
 
+def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_checkpoint):
+    from vpgo.checkpoint import model_from_checkpoint
+
+    env = PandaHeapEnv()
+    frames, actions = start_episode(env, 1000)
+    goal_image = iio.imread(goal_task[0])
+    goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
+    imagination = Imagination(model_from_checkpoint(tiny_checkpoint))
+
+    def plan(prior_weight: float) -> SemanticPlan:
+        cfg = SemanticPlannerConfig(iterations=2, candidates=6, elites=2, prior_weight=prior_weight)
+        planner = SemanticPlanner(imagination, lambda f: goal_cost(f, goal), cfg, goal_image=goal_image)
+        return planner.plan(env, frames, actions, np.random.default_rng(0))
+
+    central = SemanticPlanner(imagination, lambda f: goal_cost(f, goal), goal_image=goal_image).central_proposal(
+        env, frames[-1]).action
+    for prior_weight, keeps in ((0.0, False), (1e6, True)):
+        chosen = plan(prior_weight).action
+        same = np.allclose(chosen.grasp_point, central.grasp_point) and \
+            np.allclose(chosen.target_point, central.target_point)
+        assert same == keeps, prior_weight
+    env.close()
+
+
 def test_icem_and_random_planners_close_the_loop(goal_task, tiny_checkpoint):
     from vpgo.checkpoint import model_from_checkpoint
 
@@ -358,15 +382,18 @@ def test_the_ranking_probe_scores_each_cost_by_the_candidate_it_ranks_first():
 
     rows = []
     for seed in (1, 2):
-        for i, error in enumerate([0.01, 0.05, 0.20]):  # candidate 0 succeeds
+        for i, error in enumerate([0.01, 0.05, 0.20]):  # candidate 0, the central proposal, succeeds
             rows.append({"seed": seed, "candidate": i, "success": error < 0.04, "moved_object_error": error,
-                         "max_other_error": 0.0,
-                         "predicted": {k: -error for k in COSTS},  # a model that ranks backwards
+                         "max_other_error": 0.0, "theta": [0.1 * i, 0.0, 0.0, 0.0, 0.0],
+                         "predicted": {k: 1.0 - error for k in COSTS},  # a model that ranks backwards
                          "real": {k: error for k in COSTS}})
-    lines = summarise(rows).splitlines()
+    lines = summarise(rows, prior_weights=(0.01, 10)).splitlines()
     assert "Any candidate succeeds on 2 tasks; the central proposal (the no-model baseline's choice) on 2." in lines[0]
     assert "| l2 | predicted frames | -1.00 | 0/2 | 20.0 |" in lines
     assert "| l2 | real frames | +1.00 | 2/2 | 1.0 |" in lines
+    # A light prior leaves the model's choice; a heavy one keeps the central proposal.
+    assert "| l2 + prior 0.01 | predicted frames | -1.00 | 0/2 | 20.0 |" in lines
+    assert "| l2 + prior 10 | predicted frames | +1.00 | 2/2 | 1.0 |" in lines
 
 
 def test_the_ranking_probe_varies_only_the_part_it_names(goal_task, tiny_checkpoint):
