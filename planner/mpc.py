@@ -42,7 +42,7 @@ class MPCConfig:
     action_patience: int = 2  # semantic stops when it has not improved for this many actions
     # ... and when fewer pixels differ from the goal than this fraction of those that differed
     # at the start (benchmarks.goal_reached: the fraction separates reached goals better than a count)
-    done_fraction: float = 0.35
+    done_fraction: float = 0.4
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
