@@ -9,7 +9,8 @@ planners named by --planners in the same process and run, plus three baselines:
 ``oracle-perturbed`` (that action with its grasp point and target each moved 1 cm in
 a seeded random direction: the task's tolerance; ``oracle-perturbed-grasp`` and
 ``oracle-perturbed-target``, named in --planners, move only one of them). Planner
-names: ``semantic`` (goal-image proposals + model), ``semantic-uniform`` (uniform proposals + model),
+names: ``semantic`` (goal-image proposals + model, with the goal-image prior of ``--prior-weight``),
+``semantic-uniform`` (uniform proposals + model, no prior),
 ``proposals`` (the goal image's central proposal, no model), ``cem``, ``icem`` (on the first
 ``--sequence-tasks`` tasks; ``random`` on the first ``--random-tasks``). It prints and
 writes success rate, success after the first action (each semantic run is judged on
