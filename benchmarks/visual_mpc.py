@@ -153,6 +153,8 @@ def main() -> None:
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
     parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
                         help="the semantic planners' goal-image prior (planner.semantic); 0 ranks by the model alone")
+    parser.add_argument("--require-predicted-gain", action="store_true",
+                        help="semantic planners act only when the best plan's predicted cost beats the current frame's")
     parser.add_argument("--replan-after", default="lift",
                         help="elements after which the planner 'semantic-replan' replans the target")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
@@ -162,7 +164,8 @@ def main() -> None:
     out = Path(args.out)
     env = PandaHeapEnv()
     model, checkpoint = load_planning_model(args.checkpoint, "cpu", env.config.image_size)
-    cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost, temperature=args.temperature)
+    cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost, temperature=args.temperature,
+                    require_predicted_gain=args.require_predicted_gain)
     cfg = replace(cfg, semantic=replace(cfg.semantic, prior_weight=args.prior_weight))
     if args.sequence_samples:
         cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),

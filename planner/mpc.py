@@ -43,6 +43,9 @@ class MPCConfig:
     # ... and when fewer pixels differ from the goal than this fraction of those that differed
     # at the start (benchmarks.goal_reached: the fraction separates reached goals better than a count)
     done_fraction: float = 0.4
+    # ... or when the best plan's predicted cost is not below the current frame's observed one
+    # (semantic with a model; l1 and l2 costs of the last frame, where both score alike)
+    require_predicted_gain: bool = False
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
@@ -97,6 +100,9 @@ class VisualMPC:
         if not set(cfg.semantic.replan_after) <= set(elements[:-1]):
             raise ValueError(f"--replan-after must name elements of {cfg.semantic.kind} before its last, "
                              f"{', '.join(elements[:-1])}; got {', '.join(cfg.semantic.replan_after)}")
+        if cfg.require_predicted_gain and (cfg.cost not in ("l1", "l2") or cfg.final_weight != 1):
+            raise ValueError("a required predicted gain compares the last frame's l1 or l2 cost; got --cost "
+                             f"{cfg.cost} with final_weight {cfg.final_weight}")
         self.env, self.model, self.cfg, self.observe = env, model, cfg, observe
         self.goal_image = goal_image
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
@@ -186,6 +192,10 @@ class VisualMPC:
                 result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng)
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
+                return
+            if self.cfg.require_predicted_gain and result.predicted is not None and result.cost >= trajectory.costs[-1]:
+                trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below the current "
+                                          f"frame's {trajectory.costs[-1]:.5f}")
                 return
             if not self._execute_semantic(trajectory, planner, result, rng):
                 trajectory.stop_reason = "step budget used"

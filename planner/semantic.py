@@ -58,10 +58,10 @@ class SemanticPlan:
     movements: list[Movement]  # of elements from_element.. of the action
     from_element: int
     predicted: torch.Tensor | None  # (T, 3, H, W): the best candidate's first model sample; None unpredicted
-    cost: float  # what the search minimised: the model's cost, plus the prior's with a prior_weight
+    cost: float  # the model's predicted cost of the plan (the search minimised it plus the prior's)
     rollouts: int
     seconds: float
-    costs_per_iteration: list[float]
+    costs_per_iteration: list[float]  # the best objective (model cost plus prior) after each iteration
 
 
 def parse_element_names(text: str) -> tuple[str, ...]:
@@ -208,7 +208,7 @@ class SemanticPlanner:
                 return replace(committed, target_point=self.target(env, theta))
         remaining = SemanticActionType(kind.name, kind.elements[from_element:])
         anchor = self.prior_anchor(env, points, proposals, committed)
-        best, rollouts, history, scale = None, 0, [], None
+        best, best_objective, rollouts, history, scale = None, np.inf, 0, [], None
         for iteration in range(cfg.iterations):
             if iteration:
                 thetas = mean + std * rng.standard_normal(thetas.shape)
@@ -216,18 +216,19 @@ class SemanticPlanner:
             movements = [elementary_movements(env, replace(a, kind=remaining)) for a in actions]
             predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements),
                                                   env.ee_state())
-            costs = self.cost(predicted).numpy()
+            costs = objective = self.cost(predicted).numpy()
             if anchor is not None:
                 scale = float(np.median(costs)) if scale is None else scale
-                costs = with_prior(costs, thetas, anchor, cfg.prior_weight, scale)
+                objective = with_prior(costs, thetas, anchor, cfg.prior_weight, scale)
             rollouts += len(thetas)
-            order = np.argsort(costs)
+            order = np.argsort(objective)
             elites = thetas[order[: cfg.elites]]
             mean, std = elites.mean(0), elites.std(0) + 1e-4
             i = order[0]
-            if best is None or costs[i] < best.cost:
+            if objective[i] < best_objective:
+                best_objective = float(objective[i])
                 best = SemanticPlan(actions[i], movements[i], from_element, predicted[i, 0, : len(movements[i])],
                                     float(costs[i]), 0, 0.0, [])
-            history.append(best.cost)
+            history.append(best_objective)
         best.rollouts, best.seconds, best.costs_per_iteration = rollouts, time.perf_counter() - started, history
         return best

@@ -208,6 +208,21 @@ def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_che
     env.close()
 
 
+def test_a_required_predicted_gain_stops_before_a_plan_predicted_no_better(goal_task, tiny_checkpoint, monkeypatch):
+    import planner.mpc
+    from vpgo.checkpoint import model_from_checkpoint
+
+    monkeypatch.setattr(planner.mpc, "observed_cost", lambda frame, goal, cfg: 0.0)  # every frame looks perfect
+    env = PandaHeapEnv()
+    cfg = MPCConfig(planner="semantic", require_predicted_gain=True,
+                    semantic=SemanticPlannerConfig(iterations=1, candidates=3, elites=2))
+    trajectory = VisualMPC(env, model_from_checkpoint(tiny_checkpoint), iio.imread(goal_task[0]), cfg).run(1000)
+    assert len(trajectory.actions) == 1 and trajectory.stop_reason.startswith("the best plan's predicted cost")
+    with pytest.raises(ValueError, match="l1 or l2"):
+        VisualMPC(env, None, iio.imread(goal_task[0]), replace(cfg, cost="feature"))
+    env.close()
+
+
 def test_icem_and_random_planners_close_the_loop(goal_task, tiny_checkpoint):
     from vpgo.checkpoint import model_from_checkpoint
 
