@@ -2,7 +2,7 @@
 
     python -m benchmarks.visual_mpc --out outputs/bench_mpc [--checkpoint CKPT]
 
-Tasks are make-goal's from seeds 1000.. (20 by default). For every task it runs the
+Tasks are make-goal's from seeds 1000.. (``--first-seed``; 20 by default). For every task it runs the
 planners named by --planners in the same process and run, plus three baselines:
 ``random`` (actions from the planners' initial distribution, no model), ``oracle``
 (the scripted semantic action that made the goal: the upper bound) and
@@ -137,7 +137,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped model)")
     parser.add_argument("--out", default="outputs/bench_visual_mpc")
-    parser.add_argument("--tasks", type=int, default=20, help="goal tasks, seeds 1000 ..")
+    parser.add_argument("--tasks", type=int, default=20, help="goal tasks, seeds FIRST_SEED ..")
+    parser.add_argument("--first-seed", type=int, default=1000, help="the first task's seed")
     parser.add_argument("--planners", default="semantic,semantic-uniform,proposals,cem,icem",
                         help="comma-separated: semantic, semantic-uniform, semantic-replan, proposals, cem, icem, "
                              "oracle-perturbed-grasp, oracle-perturbed-target; random, oracle and oracle-perturbed "
@@ -153,8 +154,10 @@ def main() -> None:
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
     parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
                         help="the semantic planners' goal-image prior (planner.semantic); 0 ranks by the model alone")
-    parser.add_argument("--require-predicted-gain", action="store_true",
-                        help="semantic planners act only when the best plan's predicted cost beats the current frame's")
+    parser.add_argument("--require-predicted-gain", action=argparse.BooleanOptionalAction,
+                        default=MPCConfig.require_predicted_gain,
+                        help="semantic planners take a further action only when the best plan's predicted cost "
+                             "beats the current frame's")
     parser.add_argument("--replan-after", default="lift",
                         help="elements after which the planner 'semantic-replan' replans the target")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
@@ -170,7 +173,7 @@ def main() -> None:
     if args.sequence_samples:
         cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),
                       icem=replace(cfg.icem, samples=args.sequence_samples))
-    seeds = list(range(1000, 1000 + args.tasks))
+    seeds = list(range(args.first_seed, args.first_seed + args.tasks))
     tasks = goals(env, out, seeds)
     planners = [p for p in args.planners.split(",") if p] + ["random", "oracle", "oracle-perturbed"]
     limits = {"cem": args.sequence_tasks, "icem": args.sequence_tasks, "random": args.random_tasks}

@@ -4,10 +4,13 @@
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
 executes its movements (replanning the rest after the elements named in the planner's
 ``replan_after``), then plans the next from what still differs while the step budget
-lasts, some of the image still differs from the goal (``done_fraction``) and the observed
-cost keeps falling (``action_patience``). There is no "predicted better than staying
-still" test: a model's still prediction drifts less than its moving ones, so the test
-vetoed the best plan of 3 of 10 tasks (benchmarks.cost_ranking's). Two baselines use no model:
+lasts, some of the image still differs from the goal (``done_fraction``), the observed
+cost keeps falling (``action_patience``) and, after the first action, the model predicts
+the next plan to end nearer the goal than the scene is now (``require_predicted_gain``:
+a further regrasp more often undoes a reached goal than improves it). The comparison is
+with the observed frame, not with the model's prediction of staying still: a still
+prediction drifts less than a moving one, so that test vetoed the best plan of 3 of 10
+tasks (benchmarks.cost_ranking's). Two baselines use no model:
 ``proposals`` executes the goal image's most central proposal (see
 :mod:`planner.proposals`), ``random`` acts from the planners' initial action distribution.
 """
@@ -43,9 +46,10 @@ class MPCConfig:
     # ... and when fewer pixels differ from the goal than this fraction of those that differed
     # at the start (benchmarks.goal_reached: the fraction separates reached goals better than a count)
     done_fraction: float = 0.4
-    # ... or when the best plan's predicted cost is not below the current frame's observed one
-    # (semantic with a model; l1 and l2 costs of the last frame, where both score alike)
-    require_predicted_gain: bool = False
+    # ... or when, after the first action (the start is known to differ from the goal), the best
+    # plan's predicted cost is not below the current frame's observed one (semantic with a
+    # model; l1 and l2 costs of the last frame, where both score alike)
+    require_predicted_gain: bool = True  # 13/20 -> 18/20 on benchmarks.visual_mpc's tasks
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
@@ -193,7 +197,8 @@ class VisualMPC:
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
                 return
-            if self.cfg.require_predicted_gain and result.predicted is not None and result.cost >= trajectory.costs[-1]:
+            if self.cfg.require_predicted_gain and trajectory.semantic_actions and result.predicted is not None \
+                    and result.cost >= trajectory.costs[-1]:
                 trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below the current "
                                           f"frame's {trajectory.costs[-1]:.5f}")
                 return

@@ -208,7 +208,8 @@ def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_che
     env.close()
 
 
-def test_a_required_predicted_gain_stops_before_a_plan_predicted_no_better(goal_task, tiny_checkpoint, monkeypatch):
+def test_a_required_predicted_gain_stops_after_the_first_action_at_a_plan_predicted_no_better(
+        goal_task, tiny_checkpoint, monkeypatch):
     import planner.mpc
     from vpgo.checkpoint import model_from_checkpoint
 
@@ -217,7 +218,9 @@ def test_a_required_predicted_gain_stops_before_a_plan_predicted_no_better(goal_
     cfg = MPCConfig(planner="semantic", require_predicted_gain=True,
                     semantic=SemanticPlannerConfig(iterations=1, candidates=3, elites=2))
     trajectory = VisualMPC(env, model_from_checkpoint(tiny_checkpoint), iio.imread(goal_task[0]), cfg).run(1000)
-    assert len(trajectory.actions) == 1 and trajectory.stop_reason.startswith("the best plan's predicted cost")
+    # The first action is taken (the start differs from the goal); the next plan cannot beat 0.
+    assert len(trajectory.semantic_actions) == 1 and len(trajectory.actions) > 40
+    assert trajectory.stop_reason.startswith("the best plan's predicted cost")
     with pytest.raises(ValueError, match="l1 or l2"):
         VisualMPC(env, None, iio.imread(goal_task[0]), replace(cfg, cost="feature"))
     env.close()
