@@ -104,9 +104,10 @@ class VisualMPC:
         if not set(cfg.semantic.replan_after) <= set(elements[:-1]):
             raise ValueError(f"--replan-after must name elements of {cfg.semantic.kind} before its last, "
                              f"{', '.join(elements[:-1])}; got {', '.join(cfg.semantic.replan_after)}")
-        if cfg.require_predicted_gain and (cfg.cost not in ("l1", "l2") or cfg.final_weight != 1):
-            raise ValueError("a required predicted gain compares the last frame's l1 or l2 cost; got --cost "
-                             f"{cfg.cost} with final_weight {cfg.final_weight}")
+        comparable = cfg.cost in ("l1", "l2") and cfg.final_weight == 1  # a plan's cost with a frame's
+        if cfg.planner == "semantic" and cfg.require_predicted_gain and not comparable:
+            raise ValueError("--require-predicted-gain compares the last frame's l1 or l2 cost; got --cost "
+                             f"{cfg.cost} with final_weight {cfg.final_weight} (pass --no-require-predicted-gain)")
         self.env, self.model, self.cfg, self.observe = env, model, cfg, observe
         self.goal_image = goal_image
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
