@@ -198,7 +198,7 @@ class VisualMPC:
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
                 return
-            if self.cfg.require_predicted_gain and trajectory.semantic_actions and result.predicted is not None \
+            if self.cfg.planner == "semantic" and self.cfg.require_predicted_gain and trajectory.semantic_actions \
                     and result.cost >= trajectory.costs[-1]:
                 trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below the current "
                                           f"frame's {trajectory.costs[-1]:.5f}")

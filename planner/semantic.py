@@ -145,17 +145,6 @@ class SemanticPlanner:
             thetas[0] = self.central_theta(env, points, proposals)
         return thetas
 
-    def prior_anchor(self, env: PandaHeapEnv, points: np.ndarray, proposals: Proposals | None,
-                     committed: SemanticAction | None) -> np.ndarray | None:
-        """Where the goal image's prior is centred, in the searched parameters: grasp and target
-        xy (m) of the proposals' centre, only the target when the grasp is committed; None
-        without a prior."""
-        if not self.cfg.prior_weight or proposals is None:
-            return None
-        if committed is None:
-            return self.central_theta(env, points, proposals)[:4]
-        return medoid(proposals.target_points[:, :2]) if len(proposals.target_points) else None
-
     def central_proposal(self, env: PandaHeapEnv, frame: np.ndarray) -> SemanticPlan | None:
         """The goal image's most central proposal, unpredicted (the no-model baseline); None
         when the heap looks empty."""
@@ -191,10 +180,12 @@ class SemanticPlanner:
         cfg = self.cfg
         points = heap_points(env, self.sampler)
         proposals = self.read_goal(env, points, frames[-1])
+        prior = bool(cfg.prior_weight) and proposals is not None
         if committed is None:
             if len(points) == 0:
                 return None
             thetas = self.first_thetas(env, points, proposals, rng)
+            anchor = thetas[0, :4].copy() if prior else None  # the proposals' centre: grasp and target xy
             kind = SEMANTIC_ACTIONS[cfg.kind]
 
             def make(theta: np.ndarray) -> SemanticAction:
@@ -202,12 +193,12 @@ class SemanticPlanner:
         else:
             thetas = self.draw_targets(env, proposals, cfg.candidates, rng)
             thetas[0] = committed.target_point[:2]
+            anchor = medoid(proposals.target_points[:, :2]) if prior and len(proposals.target_points) else None
             kind = committed.kind
 
             def make(theta: np.ndarray) -> SemanticAction:
                 return replace(committed, target_point=self.target(env, theta))
         remaining = SemanticActionType(kind.name, kind.elements[from_element:])
-        anchor = self.prior_anchor(env, points, proposals, committed)
         best, best_objective, rollouts, history, scale = None, np.inf, 0, [], None
         for iteration in range(cfg.iterations):
             if iteration:
