@@ -381,16 +381,18 @@ def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tin
     assert trained["model_config"]["transport"] and trained["model"]["decoder.transport.sources.1.weight"].abs().sum() > 0
 
 
-def test_the_transport_head_learns_at_its_own_rate(episode_dir, tmp_path):
+def test_heads_added_by_fine_tuning_learn_at_their_own_rate(episode_dir, tmp_path):
     from vpgo.train import parameter_groups
 
-    cfg = replace(run_config(episode_dir, tmp_path, steps=1), transport=True, transport_lr_scale=10.0)
+    cfg = replace(run_config(episode_dir, tmp_path, steps=1), transport=True, head_lr_scale=10.0)
     model = VPGO(cfg.model_config())
     body, head = parameter_groups(model, cfg)
     assert head["lr"] == 10 * cfg.lr and "lr" not in body
     assert {id(p) for p in head["params"]} == {id(p) for p in model.decoder.transport.parameters()}
     assert len(body["params"]) + len(head["params"]) == len(list(model.parameters()))
     assert len(parameter_groups(VPGO(replace(cfg, transport=False).model_config()), cfg)) == 1
+    both = VPGO(replace(cfg, transport=False, skips="both").model_config())
+    assert {id(p) for p in parameter_groups(both, cfg)[1]["params"]} == {id(p) for p in both.decoder.latest.parameters()}
     only = replace(cfg, transport_only=True)
     assert [group["params"] for group in parameter_groups(model, only)] == [head["params"]]
     # Trained so, the rest keeps its initial weights.
@@ -545,6 +547,26 @@ def test_skips_from_the_latest_frame_change_rollouts_after_the_first_frame():
     assert not torch.allclose(outputs[0][:, :, 1:], outputs[1][:, :, 1:])
     with pytest.raises(ValueError, match="skips"):
         VPGOConfig(skips="first")
+
+
+def test_both_skips_start_as_the_last_context_model_they_fine_tune_then_learn_a_mix():
+    from vpgo.checkpoint import load_fine_tuned
+
+    torch.manual_seed(0)
+    last_context = VPGO(CONFIGS["tiny"]).eval()
+    both = VPGO(replace(CONFIGS["tiny"], skips="both")).eval()
+    load_fine_tuned("w.pt", both, last_context.state_dict())  # the latest frame's mix is new: zero
+    images, actions, _, _ = batch(2, 5)
+
+    def rollout(model):
+        torch.manual_seed(1)
+        return model.predict(images[:, :2], actions, 1)
+
+    assert torch.equal(rollout(last_context), rollout(both))
+    with torch.no_grad():
+        for mix in both.decoder.latest:
+            mix.weight.normal_(std=0.1)
+    assert not torch.allclose(rollout(last_context), rollout(both), atol=1e-3)
 
 
 def test_change_weighted_loss_weighs_only_changed_pixels(episode_dir, tmp_path):

@@ -60,11 +60,11 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
 
 
 # Config fields that fine-tuning may change: what the weights are applied to (decoder skips
-# from the last context frame or the latest one), or a head added that starts neutral (transport,
-# and its gripper path).
+# from the last context frame or the latest one), or a head added that starts neutral (both
+# skips' mix of the latest, transport and its gripper path).
 FINE_TUNABLE = ("skips", "transport", "gripper_camera")
 # Weights a fine-tuned model may have that its initial checkpoint lacks: they keep their initialisation.
-ADDED_BY_FINE_TUNING = ("decoder.transport.",)
+ADDED_BY_FINE_TUNING = ("decoder.transport.", "decoder.latest.")
 
 
 def load_fine_tuned(path: str | Path, model: VPGO, weights: dict) -> None:

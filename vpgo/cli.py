@@ -118,8 +118,9 @@ def train_config(argv: list[str] | None = None) -> TrainConfig:
                       help="with --transport: also carry along the gripper's commanded path, through the episodes' camera")
     long.add_argument("--transport-only", action="store_true",
                       help="with --transport: train its heads alone, the rest frozen at --init's weights")
-    long.add_argument("--transport-lr-scale", type=float, default=default["transport_lr_scale"],
-                      help="the transport head's learning rate, in units of --lr")
+    long.add_argument("--head-lr-scale", "--transport-lr-scale", type=float, default=default["head_lr_scale"],
+                      help="the learning rate of heads added when fine-tuning (transport, --skips both's mix), "
+                           "in units of --lr")
     long.add_argument("--flow-weight", type=float, default=default["flow_weight"],
                       help="with --transport: weight of its translation's error (pixels) against the objects' true motion")
     long.add_argument("--carry-weight", type=float, default=default["carry_weight"],
@@ -136,10 +137,10 @@ def train_config(argv: list[str] | None = None) -> TrainConfig:
         parser.error(f"--own-frames must be a probability in [0, 1], got {args.own_frames}")
     weights = (args.curriculum, args.own_frames_ramp, args.change_weight, args.object_weight, args.free_bits,
                args.flow_weight, args.carry_weight, args.held_weight or 0)
-    if min(weights) < 0 or args.val_samples < 1 or args.transport_lr_scale <= 0:
+    if min(weights) < 0 or args.val_samples < 1 or args.head_lr_scale <= 0:
         parser.error("--curriculum, --own-frames-ramp, --change-weight, --object-weight, --free-bits, "
                      "--flow-weight, --carry-weight and --held-weight must be >= 0, --val-samples >= 1, "
-                     "--transport-lr-scale > 0")
+                     "--head-lr-scale > 0")
     if args.steps < 1 or args.batch_size < 1 or args.context < 1 or args.horizon < 1:
         parser.error("--steps, --batch-size, --context and --horizon must be at least 1")
     return TrainConfig(**_config_fields(TrainConfig, args), data=tuple(args.data), lerobot=lerobot_keys(args))

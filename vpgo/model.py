@@ -6,7 +6,8 @@ a_{t-1} (one dense layer reshaped to 3x4), the latent z_t and optionally the rob
 state, the semantic element label and the actions' running sum (``action_offsets``),
 and the decoder (mirroring the encoder, with
 skip connections from the last context frame, or with ``skips="latest"`` from the
-frame fed in, predicted ones included) outputs x_t through a sigmoid. With
+frame fed in, predicted ones included, or with ``skips="both"`` from the last context
+frame plus a learned 1x1 mix of the frame fed in) outputs x_t through a sigmoid. With
 ``transport``, x_t is composited per pixel from that generated image, the last true frame
 and that frame moved by the predicted translations summed (pixel transport after Finn et
 al.), so that what the gripper carries can move with it.
@@ -32,7 +33,7 @@ ENCODERS = {
     "vgg16_conv3_3": (2, 2, 3),
 }
 VGG_CHANNELS = (64, 128, 256, 512)
-SKIPS = ("last_context", "latest")
+SKIPS = ("last_context", "latest", "both")
 TRANSPORT_PIXELS = 8.0  # the translation's bound per step (pixels at 48x64): the gripper moves 2-5
 # Each copy's logit against the generated image's at initialisation: the blend starts at
 # 3.5 % copied, 96.5 % generated, so weights trained without transport fine-tune from
@@ -69,8 +70,10 @@ class VPGOConfig:
     label_channels: int = 2
     image_size: tuple[int, int] = (48, 64)
     groups: int = 8  # GroupNorm groups (no BatchNorm: nothing changes between train and eval)
-    # Decoder skips from the last context frame (SVG's; the static scene is easy to copy) or
-    # from the latest frame fed in (in rollouts the model's own prediction).
+    # Decoder skips from the last context frame (SVG's; the static scene is easy to copy), from
+    # the latest frame fed in (in rollouts the model's own prediction, which can show where a
+    # carried object went), or both: the first, plus the second through a 1x1 convolution that
+    # starts at zero, so weights trained with the first fine-tune from their own predictions.
     skips: str = "last_context"
     transport: bool = False  # composite each frame with the last true frame, as it is and moved
     # The training data's fixed camera, with which the transport carries along the gripper's
@@ -144,15 +147,25 @@ class Decoder(nn.Module):
             cin = cout
         self.blocks = nn.ModuleList(blocks)
         self.out = nn.Conv2d(cin, 3, 3, padding=1)
+        self.latest = None
+        if cfg.skips == "both":
+            ins = [in_channels] + [cout for cout in reversed(encoder.channels)][:-1]
+            self.latest = nn.ModuleList(nn.Conv2d(cout, cin + cout, 1)
+                                        for cin, cout in zip(ins, reversed(encoder.channels)))
+            for mix in self.latest:
+                nn.init.zeros_(mix.weight)
+                nn.init.zeros_(mix.bias)
         self.transport = (Transport(in_channels * cfg.latent_size[0] * cfg.latent_size[1], cin,
                                     encoder.channels[0], cfg.groups, bool(cfg.gripper_camera))
                           if cfg.transport else None)
 
-    def forward(self, h: torch.Tensor, skips: list[torch.Tensor], action: torch.Tensor | None = None,
+    def forward(self, h: torch.Tensor, skips: list[torch.Tensor], latest_skips: list[torch.Tensor] | None = None,
+                action: torch.Tensor | None = None,
                 anchor: torch.Tensor | None = None, anchor_features: torch.Tensor | None = None,
                 displacement: torch.Tensor | None = None,
                 gripper_motion: torch.Tensor | None = None) -> tuple[torch.Tensor, dict | None]:
-        """The frame from predictor features ``h`` (B, C, 3, 4); with transport it is composited
+        """The frame from predictor features ``h`` (B, C, 3, 4) and the encoder's features ``skips``
+        (with skips "both" also ``latest_skips``, those of the frame fed in); with transport it is composited
         from ``anchor`` (B, 3, H, W), the last true frame, and ``anchor_features``, the encoder's
         first-block features of it, moved by ``displacement`` (B, 2) plus this step's translation,
         which reads the scaled ``action`` (B, A) and the step's ``gripper_motion`` (B, 2; pixels);
@@ -160,9 +173,12 @@ class Decoder(nn.Module):
         state = h
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
-        for block, skip in zip(self.blocks, reversed(skips)):
+        for level, (block, skip) in enumerate(zip(self.blocks, reversed(skips))):
             h = F.interpolate(h, size=skip.shape[-2:], mode="nearest")
-            h = block(torch.cat([h, skip], dim=1))
+            h = torch.cat([h, skip], dim=1)
+            if self.latest is not None:
+                h = h + self.latest[level](latest_skips[-1 - level])
+            h = block(h)
         generated = torch.sigmoid(self.out(h))
         if self.transport is None:
             return generated, None
@@ -407,8 +423,8 @@ class VPGO(nn.Module):
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
-            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor, anchor_features, displacement,
-                                            None if gripper_motion is None else gripper_motion[:, step - 1])
+            frame, transport = self.decoder(h, skips, fed_skips, scaled[:, step - 1], anchor, anchor_features,
+                                            displacement, None if gripper_motion is None else gripper_motion[:, step - 1])
             frames.append(frame)
             transports.append(transport)
             if transport is not None:
@@ -441,7 +457,7 @@ class VPGO(nn.Module):
         frames, actions, states, labels = map(repeat, (context_frames, actions, states, labels))
         encoded, skips = self.encoder(frames.flatten(0, 1))
         encoded = encoded.view(b * samples, c, *encoded.shape[1:])
-        skips = [s.view(b * samples, c, *s.shape[1:])[:, -1] for s in skips]
+        skips = fed_skips = [s.view(b * samples, c, *s.shape[1:])[:, -1] for s in skips]
         prior_state, pred_states = None, [None, None]
         h_prev, outputs, anchor, displacement = encoded[:, 0], [], frames[:, -1], frames.new_zeros(b * samples, 2)
         anchor_features = skips[0]
@@ -458,8 +474,8 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
-            frame, transport = self.decoder(h, skips, scaled[:, step - 1], anchor, anchor_features, displacement,
-                                            None if gripper_motion is None else gripper_motion[:, step - 1])
+            frame, transport = self.decoder(h, skips, fed_skips, scaled[:, step - 1], anchor, anchor_features,
+                                            displacement, None if gripper_motion is None else gripper_motion[:, step - 1])
             outputs.append(frame)
             if transport is not None:
                 displacement = transport["displacement"]

@@ -47,7 +47,7 @@ from tqdm import tqdm
 from collect.dataset import EpisodeDataset
 from collect.lerobot import LeRobotKeys
 from collect.files import atomic_write
-from vpgo.checkpoint import FINE_TUNABLE, check_same_config, load_checkpoint, load_fine_tuned, save_checkpoint
+from vpgo.checkpoint import ADDED_BY_FINE_TUNING, FINE_TUNABLE, check_same_config, load_checkpoint, load_fine_tuned, save_checkpoint
 from vpgo.device import resolve_device
 from vpgo.metrics import masked_psnr, psnr
 from vpgo.model import CONFIGS, VPGO, VPGOConfig, gripper_camera
@@ -82,11 +82,11 @@ class TrainConfig:
     use_labels: bool = False
     action_offsets: bool = False  # condition on the actions' running sum too (see VPGOConfig)
     encoder: str | None = None  # override the named config's encoder (ablation A2)
-    skips: str | None = None  # override the named config's decoder skips: last_context | latest
+    skips: str | None = None  # override the named config's decoder skips: last_context | latest | both
     transport: bool = False  # pixel transport (VPGOConfig.transport); may be added when fine-tuning
     gripper_path: bool = False  # the transport also carries along the gripper's path (VPGOConfig.gripper_camera)
     transport_only: bool = False  # train the transport's heads alone; the rest keeps its initial weights
-    transport_lr_scale: float = 1.0  # the transport head's learning rate, in units of lr
+    head_lr_scale: float = 1.0  # the learning rate of heads added when fine-tuning (transport, both skips' mix), in units of lr
     windows: str = "any"  # any | action: one window per semantic action
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
     own_frames: float = 0.0  # scheduled sampling: probability of feeding the model's own prediction
@@ -122,16 +122,17 @@ class TrainConfig:
 
 
 def parameter_groups(model: VPGO, cfg: TrainConfig) -> list[dict]:
-    """Adam's parameter groups: the transport head at ``cfg.transport_lr_scale`` times the
-    rest's rate. Its mask starts almost closed, which scales its gradients by about 0.018;
-    a head added when fine-tuning learns little in a short run at the body's rate. With
-    ``cfg.transport_only``, the head's group alone."""
-    if model.decoder.transport is None:
-        return [{"params": list(model.parameters())}]
-    head = {id(p) for p in model.decoder.transport.parameters()}
-    body = [p for p in model.parameters() if id(p) not in head]
-    transport = {"params": list(model.decoder.transport.parameters()), "lr": cfg.lr * cfg.transport_lr_scale}
-    return [transport] if cfg.transport_only else [{"params": body}, transport]
+    """Adam's parameter groups: the heads that fine-tuning adds (``ADDED_BY_FINE_TUNING``) at
+    ``cfg.head_lr_scale`` times the rest's rate. They start neutral (the transport's mask almost
+    closed, which scales its gradients by about 0.018; both skips' mix at zero), and at the body's
+    rate learn little in a short run. With ``cfg.transport_only``, the heads' group alone."""
+    named = list(model.named_parameters())
+    heads = [p for name, p in named if name.startswith(ADDED_BY_FINE_TUNING)]
+    if not heads:
+        return [{"params": [p for _, p in named]}]
+    body = [p for name, p in named if not name.startswith(ADDED_BY_FINE_TUNING)]
+    added = {"params": heads, "lr": cfg.lr * cfg.head_lr_scale}
+    return [added] if cfg.transport_only else [{"params": body}, added]
 
 
 class TrainingDiverged(RuntimeError):
