@@ -56,8 +56,10 @@ def evaluation(r: dict) -> str:
     p = r["protocol"]
     metrics = [m for m in p["config"]["metrics"] if m not in p["unavailable"]]
     fvd = p["fvd"]
-    lines = [f"- **Evaluation** (`evaluate-vpgo --checkpoint {Path(p['checkpoint']).name} --samples {p['samples']} "
-             f"--sequences {p['config']['sequences']} --fvd-samples {fvd['generated_per_sequence'] if fvd else '-'}`, "
+    data = " ".join(Path(d).name for d in p["data"])
+    lines = [f"- **Evaluation** (`evaluate-vpgo --checkpoint {Path(p['checkpoint']).name} --data {data} "
+             f"--samples {p['samples']} --sequences {p['config']['sequences']} --horizon {p['horizon']} "
+             f"--fvd-samples {fvd['generated_per_sequence'] if fvd else '-'}`, "
              f"split {p['split']}: {p['sequences']} sequences from {p['episodes']} episodes, {p['seconds'] / 60:.0f} min "
              f"on {p['device']}). Mean ± standard error over sequences; SSIM in percent."
              + (f" FVD: {fvd['real_videos']} real vs {fvd['generated_videos']} generated clips of {fvd['frames']} "
