@@ -7,7 +7,8 @@ them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
 ``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's). With
 ``object_masks``, also ``object_mask`` (L, H, W) bool: the pixels of the objects that
 move in the window, where they are in each frame together with where they were at
-the last context frame (all false where a file has no segmentation). With
+the last context frame (all false where a file has no segmentation), and ``arrived_mask``,
+the same objects' pixels where they are in each frame only. With
 ``object_flow``, also ``object_flow`` (L - 1, 2, H, W) float32: at each pixel where an
 object is seen in frame t (1..L-1), the image displacement (x, y; pixels at H x W) of
 that object's centre from frame t to frame t - 1, i.e. where the pixel's content was one
@@ -227,11 +228,13 @@ class EpisodeDataset(Dataset):
         pixels = project_points(centres.reshape(-1, 3), *read_camera(f, info.path, self.image_size))
         return {"segmentation": masks, "centres": centres, "centre_pixels": pixels.reshape(*centres.shape[:2], 2)}
 
-    def _moved_object_mask(self, segmentation: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    def _moved_object_masks(self, segmentation: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The moved objects' pixels where they are in each frame together with where they were
+        at the last context frame, and where they are only."""
         last = self.context - 1
         moved = np.linalg.norm(centres - centres[last], axis=-1).max(axis=0) > MOVED
-        ids = np.flatnonzero(moved) + 1
-        return np.isin(segmentation, ids) | np.isin(segmentation[last], ids)[None]
+        arrived = np.isin(segmentation, np.flatnonzero(moved) + 1)
+        return arrived | arrived[last][None], arrived
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         episode, start = self.windows[index]
@@ -248,7 +251,8 @@ class EpisodeDataset(Dataset):
         out = {"images": images, "actions": torch.from_numpy(item["actions"]).float(),
                "states": torch.from_numpy(item["states"]).float(), "labels": torch.from_numpy(item["labels"])}
         if self.object_masks:
-            out["object_mask"] = torch.from_numpy(self._moved_object_mask(item["segmentation"], item["centres"]))
+            union, arrived = self._moved_object_masks(item["segmentation"], item["centres"])
+            out["object_mask"], out["arrived_mask"] = torch.from_numpy(union), torch.from_numpy(arrived)
         if self.object_flow:
             steps = np.arange(len(images) - 1)
             for key, sources in (("object_flow", steps), ("object_displacement", np.minimum(steps, self.context - 1))):

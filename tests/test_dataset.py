@@ -62,7 +62,7 @@ def test_windows_follow_the_episode_files(episode_dir):
     assert ELEMENT_VOCABULARY[item["labels"][0]] == "approach"
 
 
-def test_object_masks_cover_the_objects_that_move_in_a_window(episode_dir):
+def test_object_masks_cover_the_objects_that_move_in_a_window_and_where_they_arrive(episode_dir):
     dataset = EpisodeDataset([episode_dir], split="all", context=2, horizon=20, object_masks=True)
     episode = read_episode(sorted(episode_dir.glob("*.hdf5"))[0])
     item = dataset[0]
@@ -75,6 +75,10 @@ def test_object_masks_cover_the_objects_that_move_in_a_window(episode_dir):
     assert np.array_equal(mask.numpy(), expected) and mask[1:].any()
     still = np.setdiff1d(np.arange(len(episode.object_names)), moved) + 1
     assert not mask.numpy()[np.isin(episode.segmentation[:22], still) & ~np.isin(episode.segmentation[1], moved + 1)].any()
+    # Where the moved objects are now, without where they left.
+    arrived = item["arrived_mask"].numpy()
+    assert np.array_equal(arrived, np.isin(episode.segmentation[:22], moved + 1))
+    assert (arrived <= mask.numpy()).all() and (mask.numpy() & ~arrived)[-1].any()
 
 
 @pytest.mark.parametrize("key", ["object_flow", "object_displacement"])

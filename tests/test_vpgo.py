@@ -588,24 +588,29 @@ def test_change_weighted_loss_weighs_only_changed_pixels(episode_dir, tmp_path):
     assert [trained_length(curriculum, s) for s in (0, 50, 100, 500)] == [12, 22, 32, 32]
 
 
-def test_object_weighted_loss_weighs_only_the_moving_objects_pixels(episode_dir, tmp_path):
+def test_object_and_arrived_weighted_losses_weigh_only_their_pixels(episode_dir, tmp_path):
     from vpgo.train import loss_terms, train
 
     model = VPGO(CONFIGS["tiny"])
     images, actions, states, labels = batch(2, 5)
     cfg = run_config(episode_dir, tmp_path, context=2, horizon=3)
     nothing = {"images": images, "actions": actions, "states": states, "labels": labels,
-               "object_mask": torch.zeros(2, 5, 48, 64, dtype=torch.bool)}
-    carried = {**nothing, "object_mask": nothing["object_mask"].clone()}
+               "object_mask": torch.zeros(2, 5, 48, 64, dtype=torch.bool),
+               "arrived_mask": torch.zeros(2, 5, 48, 64, dtype=torch.bool)}
+    carried = {**nothing, "object_mask": nothing["object_mask"].clone(), "arrived_mask": nothing["arrived_mask"].clone()}
     carried["object_mask"][:, 2:, 10:20, 30:40] = True
+    carried["arrived_mask"][:, 2:, 15:20, 30:40] = True
     terms = []
-    for data, weight in ((nothing, 0.0), (nothing, 10.0), (carried, 10.0)):
-        torch.manual_seed(0)
-        terms.append(loss_terms(model, data, replace(cfg, object_weight=weight)))
-    assert torch.equal(terms[0]["loss"], terms[1]["loss"])  # no moving object: the plain L1
-    assert terms[2]["loss"] != terms[0]["loss"] and torch.equal(terms[2]["l1"], terms[0]["l1"])
+    for weights in ("object_weight", "arrived_weight"):
+        for data, weight in ((nothing, 0.0), (nothing, 10.0), (carried, 10.0)):
+            torch.manual_seed(0)
+            terms.append(loss_terms(model, data, replace(cfg, **{weights: weight})))
+    for plain, nothing_moved, moved in (terms[:3], terms[3:]):
+        assert torch.equal(plain["loss"], nothing_moved["loss"])  # no moving object: the plain L1
+        assert moved["loss"] != plain["loss"] and torch.equal(moved["l1"], plain["l1"])
+    assert terms[2]["loss"] != terms[5]["loss"]  # each reads its own mask
     # Training reads the masks from the episodes' segmentation.
-    metrics = train(replace(cfg, object_weight=10.0, steps=2, batch_size=1, windows="action", horizon=20))
+    metrics = train(replace(cfg, object_weight=10.0, arrived_weight=10.0, steps=2, batch_size=1, windows="action", horizon=20))
     assert math.isfinite(metrics["loss"])
 
 

@@ -110,6 +110,8 @@ def train_config(argv: list[str] | None = None) -> TrainConfig:
                       help="extra L1 weight of pixels that differ from the last context frame")
     long.add_argument("--object-weight", type=float, default=default["object_weight"],
                       help="extra L1 weight of the moving objects' pixels (episodes with segmentation)")
+    long.add_argument("--arrived-weight", type=float, default=default["arrived_weight"],
+                      help="extra L1 weight of the moving objects' pixels where they are now, not where they left")
     long.add_argument("--free-bits", type=float, default=default["free_bits"],
                       help="nats per frame below which the KL is not pushed down")
     long.add_argument("--transport", action="store_true",
@@ -135,11 +137,11 @@ def train_config(argv: list[str] | None = None) -> TrainConfig:
     args = parser.parse_args(argv)
     if not 0 <= args.own_frames <= 1:
         parser.error(f"--own-frames must be a probability in [0, 1], got {args.own_frames}")
-    weights = (args.curriculum, args.own_frames_ramp, args.change_weight, args.object_weight, args.free_bits,
-               args.flow_weight, args.carry_weight, args.held_weight or 0)
+    weights = (args.curriculum, args.own_frames_ramp, args.change_weight, args.object_weight, args.arrived_weight,
+               args.free_bits, args.flow_weight, args.carry_weight, args.held_weight or 0)
     if min(weights) < 0 or args.val_samples < 1 or args.head_lr_scale <= 0:
-        parser.error("--curriculum, --own-frames-ramp, --change-weight, --object-weight, --free-bits, "
-                     "--flow-weight, --carry-weight and --held-weight must be >= 0, --val-samples >= 1, "
+        parser.error("--curriculum, --own-frames-ramp, --change-weight, --object-weight, --arrived-weight, "
+                     "--free-bits, --flow-weight, --carry-weight and --held-weight must be >= 0, --val-samples >= 1, "
                      "--head-lr-scale > 0")
     if args.steps < 1 or args.batch_size < 1 or args.context < 1 or args.horizon < 1:
         parser.error("--steps, --batch-size, --context and --horizon must be at least 1")

@@ -17,7 +17,9 @@ model's own last prediction with this probability, ramped up from 0 over
 from the last context frame weigh 1 + change_weight in the L1, normalised by the mean
 weight); ``object_weight`` (pixels of the objects that move in the window, from the
 episodes' segmentation, weigh that much more again: the carried object covers 0.5-1.9 %
-of a frame, the arm ten times more); ``free_bits`` (nats per frame: the KL of a step
+of a frame, the arm ten times more); ``arrived_weight`` (the same objects' pixels where they
+are now, not where they left, weigh that much more again: the model learns to erase a moved
+object long before it learns to draw it); ``free_bits`` (nats per frame: the KL of a step
 counts at least this much, so the latent is not pushed to carry nothing); the model's
 ``skips``; ``flow_weight`` and ``carry_weight`` (with ``transport``: plus these weights times
 the L1 error, in pixels, of each step's translation against the simulator's object motion,
@@ -93,6 +95,7 @@ class TrainConfig:
     own_frames_ramp: int = 0  # steps over which that probability rises from 0
     change_weight: float = 0.0  # extra L1 weight of pixels that differ from the last context frame
     object_weight: float = 0.0  # extra L1 weight of the moving objects' pixels (needs segmented episodes)
+    arrived_weight: float = 0.0  # and of their pixels where they are now only, not where they were
     free_bits: float = 0.0  # nats per frame below which the KL is not pushed down
     flow_weight: float = 0.0  # weight of the transport translation's error against the objects' flow (needs transport)
     carry_weight: float = 0.0  # weight of the blend's classification of displaced object pixels (needs transport)
@@ -192,13 +195,15 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     error = (out["frames"].float() - target).abs()
     plain = error.mean()
     reconstruction = plain
-    if cfg.change_weight or cfg.object_weight:
+    if cfg.change_weight or cfg.object_weight or cfg.arrived_weight:
         weight = torch.ones_like(error[:, :, :1])
         if cfg.change_weight:
             changed = (target - images[:, cfg.context - 1: cfg.context]).abs().amax(2, keepdim=True) > CHANGED
             weight = weight + cfg.change_weight * changed.float()
         if cfg.object_weight:
             weight = weight + cfg.object_weight * batch["object_mask"][:, 1:length, None].to(weight.dtype)
+        if cfg.arrived_weight:
+            weight = weight + cfg.arrived_weight * batch["arrived_mask"][:, 1:length, None].to(weight.dtype)
         reconstruction = (error * weight).mean() / weight.mean()
     kl_per_frame = out["kl"].float().mean(0)  # (T - 1,) nats, batch mean
     kl = kl_per_frame.mean() / target[0, 0].numel()
@@ -353,7 +358,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
         raise ValueError("--held-weight weights the gripper path's held gate: add --gripper-path")
     torch.manual_seed(cfg.seed + rank)
     train_set = EpisodeDataset(list(cfg.data), "train", cfg.context, cfg.horizon, model_cfg.image_size,
-                               cache=cfg.cache, object_masks=cfg.object_weight > 0,
+                               cache=cfg.cache, object_masks=cfg.object_weight > 0 or cfg.arrived_weight > 0,
                                object_flow=cfg.flow_weight + cfg.carry_weight + cfg.held_nll_weight > 0,
                                starts=cfg.windows, lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
