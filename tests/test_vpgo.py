@@ -392,7 +392,8 @@ def test_heads_added_by_fine_tuning_learn_at_their_own_rate(episode_dir, tmp_pat
     assert len(body["params"]) + len(head["params"]) == len(list(model.parameters()))
     assert len(parameter_groups(VPGO(replace(cfg, transport=False).model_config()), cfg)) == 1
     both = VPGO(replace(cfg, transport=False, skips="both").model_config())
-    assert {id(p) for p in parameter_groups(both, cfg)[1]["params"]} == {id(p) for p in both.decoder.latest.parameters()}
+    mixes = {id(p) for p in both.decoder.latest.parameters()}
+    assert {id(p) for p in parameter_groups(both, cfg)[1]["params"]} == mixes
     only = replace(cfg, transport_only=True)
     assert [group["params"] for group in parameter_groups(model, only)] == [head["params"]]
     # Trained so, the rest keeps its initial weights.
@@ -597,7 +598,7 @@ def test_object_and_arrived_weighted_losses_weigh_only_their_pixels(episode_dir,
     nothing = {"images": images, "actions": actions, "states": states, "labels": labels,
                "object_mask": torch.zeros(2, 5, 48, 64, dtype=torch.bool),
                "arrived_mask": torch.zeros(2, 5, 48, 64, dtype=torch.bool)}
-    carried = {**nothing, "object_mask": nothing["object_mask"].clone(), "arrived_mask": nothing["arrived_mask"].clone()}
+    carried = {**nothing, **{key: nothing[key].clone() for key in ("object_mask", "arrived_mask")}}
     carried["object_mask"][:, 2:, 10:20, 30:40] = True
     carried["arrived_mask"][:, 2:, 15:20, 30:40] = True
     terms = []
@@ -610,7 +611,8 @@ def test_object_and_arrived_weighted_losses_weigh_only_their_pixels(episode_dir,
         assert moved["loss"] != plain["loss"] and torch.equal(moved["l1"], plain["l1"])
     assert terms[2]["loss"] != terms[5]["loss"]  # each reads its own mask
     # Training reads the masks from the episodes' segmentation.
-    metrics = train(replace(cfg, object_weight=10.0, arrived_weight=10.0, steps=2, batch_size=1, windows="action", horizon=20))
+    metrics = train(replace(cfg, object_weight=10.0, arrived_weight=10.0, steps=2, batch_size=1, windows="action",
+                            horizon=20))
     assert math.isfinite(metrics["loss"])
 
 

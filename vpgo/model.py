@@ -148,10 +148,9 @@ class Decoder(nn.Module):
         self.blocks = nn.ModuleList(blocks)
         self.out = nn.Conv2d(cin, 3, 3, padding=1)
         self.latest = None
-        if cfg.skips == "both":
-            ins = [in_channels] + [cout for cout in reversed(encoder.channels)][:-1]
-            self.latest = nn.ModuleList(nn.Conv2d(cout, cin + cout, 1)
-                                        for cin, cout in zip(ins, reversed(encoder.channels)))
+        if cfg.skips == "both":  # each block's input gets the fed frame's skip features, mixed
+            self.latest = nn.ModuleList(nn.Conv2d(channels, block[0][0].in_channels, 1)
+                                        for block, channels in zip(self.blocks, reversed(encoder.channels)))
             for mix in self.latest:
                 nn.init.zeros_(mix.weight)
                 nn.init.zeros_(mix.bias)
@@ -423,8 +422,9 @@ class VPGO(nn.Module):
             mu_p, logvar_p, prior_state = self.prior(torch.cat([h_prev, conditioning[0]], 1), prior_state)
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
+            motion = None if gripper_motion is None else gripper_motion[:, step - 1]
             frame, transport = self.decoder(h, skips, fed_skips, scaled[:, step - 1], anchor, anchor_features,
-                                            displacement, None if gripper_motion is None else gripper_motion[:, step - 1])
+                                            displacement, motion)
             frames.append(frame)
             transports.append(transport)
             if transport is not None:
@@ -474,8 +474,9 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step]
                 continue
+            motion = None if gripper_motion is None else gripper_motion[:, step - 1]
             frame, transport = self.decoder(h, skips, fed_skips, scaled[:, step - 1], anchor, anchor_features,
-                                            displacement, None if gripper_motion is None else gripper_motion[:, step - 1])
+                                            displacement, motion)
             outputs.append(frame)
             if transport is not None:
                 displacement = transport["displacement"]

@@ -49,7 +49,8 @@ from tqdm import tqdm
 from collect.dataset import EpisodeDataset
 from collect.lerobot import LeRobotKeys
 from collect.files import atomic_write
-from vpgo.checkpoint import ADDED_BY_FINE_TUNING, FINE_TUNABLE, check_same_config, load_checkpoint, load_fine_tuned, save_checkpoint
+from vpgo.checkpoint import (ADDED_BY_FINE_TUNING, FINE_TUNABLE, check_same_config, load_checkpoint, load_fine_tuned,
+                             save_checkpoint)
 from vpgo.device import resolve_device
 from vpgo.metrics import masked_psnr, psnr
 from vpgo.model import CONFIGS, VPGO, VPGOConfig, gripper_camera
@@ -88,7 +89,7 @@ class TrainConfig:
     transport: bool = False  # pixel transport (VPGOConfig.transport); may be added when fine-tuning
     gripper_path: bool = False  # the transport also carries along the gripper's path (VPGOConfig.gripper_camera)
     transport_only: bool = False  # train the transport's heads alone; the rest keeps its initial weights
-    head_lr_scale: float = 1.0  # the learning rate of heads added when fine-tuning (transport, both skips' mix), in units of lr
+    head_lr_scale: float = 1.0  # learning rate of heads added when fine-tuning (transport, both skips' mix), in lr
     windows: str = "any"  # any | action: one window per semantic action
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
     own_frames: float = 0.0  # scheduled sampling: probability of feeding the model's own prediction
