@@ -15,7 +15,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from collect.dataset import MOVED, EpisodeDataset  # noqa: E402
+from collect.dataset import EpisodeDataset  # noqa: E402
 from vpgo.checkpoint import model_from_checkpoint  # noqa: E402
 from vpgo.evaluate import select_sequences  # noqa: E402
 from vpgo.metrics.frame import masked_psnr  # noqa: E402
@@ -30,13 +30,8 @@ def main(checkpoint: str, data: str, sequences: int, samples: int) -> None:
     torch.manual_seed(0)
     for index in select_sequences(len(dataset), sequences, 0):
         item = dataset[int(index)]
-        episode, start = dataset.windows[int(index)]
-        raw = dataset._read(dataset.episodes[episode], start, start + dataset.window)
-        segmentation, centres = raw["segmentation"], raw["centres"]
-        moved = np.flatnonzero(np.linalg.norm(centres - centres[CONTEXT - 1], axis=-1).max(axis=0) > MOVED) + 1
-        now, then = np.isin(segmentation[-1], moved), np.isin(segmentation[CONTEXT - 1], moved)
-        parts = {"whole mask": torch.from_numpy(then | now), "vacated": torch.from_numpy(then & ~now),
-                 "arrived": torch.from_numpy(now)}
+        whole, arrived = item["object_mask"][-1], item["arrived_mask"][-1]
+        parts = {"whole mask": whole, "vacated": whole & ~arrived, "arrived": arrived}
         if not parts["whole mask"].any():
             continue
         images = item["images"][None]
