@@ -12,9 +12,8 @@ same costs on the *real* final frames (a perfect model's ranking) and the best c
 (any success among them). A resumed probe reads its finished tasks from OUT/candidates.jsonl.
 
 ``--vary`` says which part of the action the candidates differ in: ``both`` (the planner's
-first iteration), ``grasp`` (every target is the central one), or ``target``: the central
-grasp is executed up to the end of its lift, and the candidates are drop targets predicted
-from the frames observed there (what ``--replan-after lift`` asks of the model).
+first iteration) or ``grasp`` (every target is the central one). ``--first-seed`` picks the
+task set (the benchmark's 1000.., or held-out seeds).
 """
 
 from __future__ import annotations
@@ -33,35 +32,19 @@ from benchmarks.machine import invocation, machine as describe_machine
 from benchmarks.visual_mpc import goals
 from collect.files import recorded_path
 from collect.grasp_sampler import heap_points
-from collect.hierarchy import SemanticAction, SemanticActionType, elementary_movements, perform
+from collect.hierarchy import elementary_movements
 from planner.cost import COSTS, goal_cost
 from planner.goals import judge, read_goal_image, run_semantic_action, start_episode
 from planner.mpc import MPCConfig, VisualMPC
 from planner.run import load_planning_model
 from planner.semantic import SemanticPlanner, movement_batch, with_prior
 from sim.env import PandaHeapEnv
+from vpgo.device import PRECISIONS
 
 
 VARY_MEANING = {"both": "grasp point and target, from the start (the planner's first iteration)",
-                "grasp": "grasp point only, every target the central one, from the start",
-                "target": "target only, after the central grasp's lift (executed)"}
+                "grasp": "grasp point only, every target the central one, from the start"}
 VARY = tuple(VARY_MEANING)
-
-
-def execute_until(env: PandaHeapEnv, seed: int, action: SemanticAction, element: str) -> tuple[list, list]:
-    """Reset to ``seed``, take the still start and ``action`` up to the end of ``element``:
-    (frames, actions) observed so far."""
-    frames, actions = start_episode(env, seed)
-    names = action.kind.element_names
-    done = names[: names.index(element) + 1]
-    movements = [m for m in elementary_movements(env, action) if m.element in done]
-
-    def act(movement) -> None:
-        frames.append(env.step(movement.action).observation["rgb"])
-        actions.append(movement.action.copy())
-
-    perform(env, movements, act)
-    return frames, actions
 
 
 REAL_KEYS = ("success", "moved_object_error", "max_other_error", "real")
@@ -71,8 +54,8 @@ def read_rows(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
 
 
-def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates: int, samples: int,
-               temperature: float = 1.0, vary: str = "both", known: dict | None = None) -> list[dict]:
+def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, cfg: MPCConfig, vary: str = "both",
+               known: dict | None = None) -> list[dict]:
     """One row per candidate: its parameters, predicted costs per kind, real costs and verdict.
 
     ``known`` maps (seed, candidate) to an earlier row whose real outcome is reused (its
@@ -80,8 +63,6 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates
     if vary not in VARY:
         raise ValueError(f"--vary must be one of {VARY}, got {vary!r}")
     image = read_goal_image(goal_path, env.config.image_size)
-    cfg = MPCConfig(samples=samples, temperature=temperature)
-    cfg = replace(cfg, semantic=replace(cfg.semantic, candidates=candidates))
     mpc = VisualMPC(env, model, image, cfg)
     planner = SemanticPlanner(mpc.imagination, mpc.cost, cfg.semantic, goal_image=image)
     rng = np.random.default_rng(goal["seed"])
@@ -92,21 +73,10 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates
     if vary == "grasp":
         thetas[:, 2:4] = thetas[0, 2:4]
     semantic = [planner.candidate(env, points, theta) for theta in thetas]
-    rest, start = semantic[0].kind, lambda: start_episode(env, goal["seed"])  # noqa: E731
-    if vary == "target":
-        central, names = semantic[0], semantic[0].kind.element_names
-        frames, actions = execute_until(env, goal["seed"], central, "lift")
-        points = heap_points(env, planner.sampler)
-        thetas = planner.draw_targets(env, planner.read_goal(env, points, frames[-1]), candidates, rng)
-        thetas[0] = central.target_point[:2]
-        semantic = [replace(central, target_point=planner.target(env, theta)) for theta in thetas]
-        rest = SemanticActionType(central.kind.name, central.kind.elements[names.index("lift") + 1:])
-        start = lambda: execute_until(env, goal["seed"], central, "lift")  # noqa: E731
-    movements = [elementary_movements(env, replace(a, kind=rest)) for a in semantic]
+    movements = [elementary_movements(env, a) for a in semantic]
     predicted = mpc.imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch(movements),
                                          env.ee_state())
-    encoder = model.encoder
-    predicted_costs = {kind: goal_cost(predicted, mpc.goal, kind, cfg.final_weight, encoder).numpy() for kind in COSTS}
+    predicted_costs = {kind: goal_cost(predicted, mpc.goal, kind, cfg.final_weight).numpy() for kind in COSTS}
     rows = []
     for i, action in enumerate(semantic):
         row = {"seed": goal["seed"], "candidate": i, "theta": thetas[i].tolist(),
@@ -118,13 +88,13 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, candidates
                                  f"({earlier['theta']}) than here ({row['theta']}); probe the same tasks and settings")
             rows.append(row | {k: earlier[k] for k in REAL_KEYS})
             continue
-        start()
-        real = run_semantic_action(env, replace(action, kind=rest))
+        start_episode(env, goal["seed"])
+        real = run_semantic_action(env, action)
         verdict = judge(env, goal)
         video = torch.from_numpy(np.stack(real)).permute(0, 3, 1, 2).float()[None, None] / 255
         rows.append(row | {"success": verdict["success"], "moved_object_error": verdict["moved_object_error"],
                            "max_other_error": verdict["max_other_error"],
-                           "real": {k: float(goal_cost(video, mpc.goal, k, cfg.final_weight, encoder)) for k in COSTS}})
+                           "real": {k: float(goal_cost(video, mpc.goal, k, cfg.final_weight)) for k in COSTS}})
     return rows
 
 
@@ -174,13 +144,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped model)")
     parser.add_argument("--out", default="outputs/cost_ranking")
-    parser.add_argument("--tasks", type=int, default=6, help="goal tasks, seeds 1000 ..")
+    parser.add_argument("--tasks", type=int, default=6, help="goal tasks, seeds FIRST_SEED ..")
+    parser.add_argument("--first-seed", type=int, default=1000, help="the first task's seed")
     parser.add_argument("--candidates", type=int, default=32)
     parser.add_argument("--samples", type=int, default=1, help="model samples per candidate")
     parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
     parser.add_argument("--vary", choices=VARY, default="both",
-                        help="what the candidates differ in: both, grasp (central target), target (after the lift)")
+                        help="what the candidates differ in: both, or grasp (every target the central one)")
+    parser.add_argument("--precision", choices=PRECISIONS[:3], default=MPCConfig.precision,
+                        help="of the model's predictions")
     parser.add_argument("--real-from", type=Path, default=None,
                         help="an earlier probe's candidates.jsonl (same tasks and candidates) whose real outcomes "
                              "are reused, so only this model's predictions are computed")
@@ -197,8 +170,10 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = PandaHeapEnv()
-    model, checkpoint = load_planning_model(args.checkpoint, "cpu", env.config.image_size)
-    seeds = list(range(1000, 1000 + args.tasks))
+    model, checkpoint, context = load_planning_model(args.checkpoint, MPCConfig.device, env.config.image_size)
+    cfg = MPCConfig(samples=args.samples, temperature=args.temperature, precision=args.precision, context=context)
+    cfg = replace(cfg, semantic=replace(cfg.semantic, candidates=args.candidates))
+    seeds = list(range(args.first_seed, args.first_seed + args.tasks))
     tasks = goals(env, out, seeds)
     path = out / "candidates.jsonl"
     rows = read_rows(path)
@@ -206,8 +181,7 @@ def main() -> None:
     done = {r["seed"] for r in rows}
     with open(path, "a") as log:
         for seed in tqdm([s for s in seeds if s not in done], desc="ranking probe", unit="task"):
-            for row in probe_task(env, model, *tasks[seed], args.candidates, args.samples, args.temperature,
-                                  args.vary, known):
+            for row in probe_task(env, model, *tasks[seed], cfg, args.vary, known):
                 rows.append(row)
                 log.write(json.dumps(row) + "\n")
             log.flush()

@@ -18,8 +18,7 @@ simulator truth after every action, kept per row in ``after_actions`` with the p
 still differing from the goal), the moved object's final error, planning time per
 replanning and model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comparison
 at equal final cost: both optimisers on the same first planning problem of each task
-at several sample budgets, reporting the predicted cost each reaches. The planner
-``semantic-replan`` is ``semantic`` replanning the target after ``--replan-after``.
+at several sample budgets, reporting the predicted cost each reaches.
 An interrupted benchmark resumes: finished runs (OUT/results.jsonl) and budget
 comparisons (OUT/optimiser_budgets.jsonl) are read back, not repeated.
 """
@@ -28,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -36,17 +34,17 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.machine import invocation, machine as describe_machine
+from benchmarks.machine import invocation, machine as describe_machine, machine_record
 from collect.files import recorded_path
 from collect.hierarchy import SemanticAction
 from planner.cost import COSTS
 from planner.goals import (PERTURBED_PARTS, GoalError, judge, make_goal, perturbed_action, read_goal_image,
                            read_goal_json, run_semantic_action, start_episode)
 from planner.mpc import MPCConfig, VisualMPC
-from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
+from planner.optim import ICEM, cem
 from planner.run import load_planning_model
-from planner.semantic import parse_element_names
 from sim.env import PandaHeapEnv
+from vpgo.device import PRECISIONS
 
 
 def goals(env: PandaHeapEnv, out: Path, seeds: list[int], skip_unusable: bool = False) -> dict[int, tuple[Path, dict]]:
@@ -140,7 +138,7 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=20, help="goal tasks, seeds FIRST_SEED ..")
     parser.add_argument("--first-seed", type=int, default=1000, help="the first task's seed")
     parser.add_argument("--planners", default="semantic,semantic-uniform,proposals,cem,icem",
-                        help="comma-separated: semantic, semantic-uniform, semantic-replan, proposals, cem, icem, "
+                        help="comma-separated: semantic, semantic-uniform, proposals, cem, icem, "
                              "oracle-perturbed-grasp, oracle-perturbed-target; random, oracle and oracle-perturbed "
                              "always run")
     parser.add_argument("--sequence-tasks", type=int, default=None,
@@ -158,17 +156,17 @@ def main() -> None:
                         default=MPCConfig.require_predicted_gain,
                         help="semantic planners take a further action only when the best plan's predicted cost "
                              "beats the current frame's")
-    parser.add_argument("--replan-after", default="lift",
-                        help="elements after which the planner 'semantic-replan' replans the target")
+    parser.add_argument("--precision", choices=PRECISIONS[:3], default=MPCConfig.precision,
+                        help="of the model's predictions")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
     parser.add_argument("--optimiser-tasks", type=int, default=3)
     args = parser.parse_args()
 
     out = Path(args.out)
     env = PandaHeapEnv()
-    model, checkpoint = load_planning_model(args.checkpoint, "cpu", env.config.image_size)
+    model, checkpoint, context = load_planning_model(args.checkpoint, MPCConfig.device, env.config.image_size)
     cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost, temperature=args.temperature,
-                    require_predicted_gain=args.require_predicted_gain)
+                    require_predicted_gain=args.require_predicted_gain, precision=args.precision, context=context)
     cfg = replace(cfg, semantic=replace(cfg.semantic, prior_weight=args.prior_weight))
     if args.sequence_samples:
         cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),
@@ -188,11 +186,9 @@ def main() -> None:
             if (planner, seed) in done:
                 rows.append(done[(planner, seed)])
                 continue
-            name = planner.removesuffix("-replan").removesuffix("-uniform")
-            replan = parse_element_names(args.replan_after) if planner.endswith("-replan") else ()
+            name = planner.removesuffix("-uniform")
             proposals = "uniform" if planner.endswith("-uniform") else cfg.semantic.proposals
-            planner_cfg = replace(cfg, planner=name, semantic=replace(cfg.semantic, replan_after=replan,
-                                                                      proposals=proposals))
+            planner_cfg = replace(cfg, planner=name, semantic=replace(cfg.semantic, proposals=proposals))
             row = run_task(env, model, planner, *tasks[seed], planner_cfg)
             rows.append(row)
             log.write(json.dumps(row) + "\n")
@@ -225,7 +221,8 @@ def main() -> None:
                             f"{np.mean([r['predicted_cost'] for r in mine]):.5f} |")
     print("\n".join(text))
     (out / "summary.md").write_text("\n".join(text) + "\n")
-    (out / "summary.json").write_text(json.dumps({"command": command, "machine": machine,
+    (out / "summary.json").write_text(json.dumps({"command": command, "machine": machine_record(),
+                                                  "precision": args.precision,
                                                   "checkpoint": recorded_path(checkpoint), "rows": rows,
                                                   "optimiser_budgets": budget_rows}, indent=1))
 

@@ -41,7 +41,7 @@ def collect_main(argv: list[str] | None = None) -> None:
                                      description="Collect PandaGrasp-style episodes in simulation.")
     parser.add_argument("--n", type=int, required=True, help="episodes in the whole dataset (all shards)")
     parser.add_argument("--out", type=Path, required=True, help="output directory (made if missing)")
-    parser.add_argument("--workers", type=int, default=default.workers, help="processes (default: all cores)")
+    parser.add_argument("--workers", type=int, default=default.workers, help="processes (default: the CPUs this process may use)")
     parser.add_argument("--seed", type=int, default=default.seed, help="dataset seed; episode i's seed derives from it")
     parser.add_argument("--image-size", type=parse_size, default=default.image_size,
                         help="HxW, default {}x{}".format(*default.image_size))

@@ -8,15 +8,7 @@ them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
 ``object_masks``, also ``object_mask`` (L, H, W) bool: the pixels of the objects that
 move in the window, where they are in each frame together with where they were at
 the last context frame (all false where a file has no segmentation), and ``arrived_mask``,
-the same objects' pixels where they are in each frame only. With
-``object_flow``, also ``object_flow`` (L - 1, 2, H, W) float32: at each pixel where an
-object is seen in frame t (1..L-1), the image displacement (x, y; pixels at H x W) of
-that object's centre from frame t to frame t - 1, i.e. where the pixel's content was one
-step earlier, the flow that pixel transport warps with; NaN where no object is seen (the
-robot, the box, the table, files without segmentation). It treats each object as
-translating with its centre. ``object_displacement``, of the same shape, is the same back to
-frame t's anchor instead, the last true frame a prediction of frame t sees (t - 1 within the
-context, the last context frame after it): where pixel transport finds the pixel's content.
+the same objects' pixels where they are in each frame only.
 
 ``starts="any"`` takes every window of an episode (with ``stride``); ``starts="action"``
 one window per semantic action, whose context frames are the two before its first
@@ -44,7 +36,7 @@ from torch.utils.data import Dataset
 from collect.episode_file import (EpisodeFileError, episode_length, open_episode, read_camera, read_frames,
                                   read_segmentation)
 from collect.lerobot import LeRobotEpisode, LeRobotFolder, LeRobotKeys, is_lerobot_folder
-from sim.camera import CameraIntrinsics, project_points
+from sim.camera import CameraIntrinsics
 
 WINDOW_STARTS = ("any", "action")
 SPLITS = {"train": (0.0, 0.9), "val": (0.9, 0.95), "test": (0.95, 1.0), "all": (0.0, 1.0)}
@@ -88,17 +80,6 @@ def to_five_states(states: np.ndarray) -> np.ndarray:
     return fixed
 
 
-def flow_of_objects(segmentation: np.ndarray, centre_pixels: np.ndarray, sources: np.ndarray) -> np.ndarray:
-    """Per-pixel flow (L - 1, 2, H, W) of the objects seen in frames 1..L-1 of ``segmentation``
-    (L, H, W; object k seen as k + 1), from their centres' image positions ``centre_pixels``
-    (L, n, 2; x, y): each object's displacement back to frame ``sources[t - 1]``; NaN elsewhere."""
-    steps, n = len(segmentation) - 1, centre_pixels.shape[1]
-    back = np.full((steps, n + 1, 2), np.nan, np.float32)  # index 0: no object
-    back[:, 1:] = centre_pixels[sources] - centre_pixels[1:]
-    flow = back[np.arange(steps)[:, None, None], segmentation[1:]]  # (L - 1, H, W, 2)
-    return np.ascontiguousarray(flow.transpose(0, 3, 1, 2))
-
-
 def _action_starts(semantic_index: np.ndarray) -> tuple[int, ...]:
     return tuple(int(t) for t in np.flatnonzero((semantic_index >= 0) & (np.diff(semantic_index, prepend=-1) != 0)))
 
@@ -123,15 +104,14 @@ class EpisodeDataset(Dataset):
 
     def __init__(self, sources: list[str | Path], split: str = "train", context: int = 2, horizon: int = 10,
                  image_size: tuple[int, int] = (48, 64), stride: int = 1, cache: bool = False,
-                 skip_bad: bool = False, object_masks: bool = False, object_flow: bool = False,
-                 starts: str = "any", lerobot: LeRobotKeys = LeRobotKeys()):
+                 skip_bad: bool = False, object_masks: bool = False, starts: str = "any",
+                 lerobot: LeRobotKeys = LeRobotKeys()):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {tuple(SPLITS)}, got {split!r}")
         if starts not in WINDOW_STARTS:
             raise ValueError(f"--windows must be one of {WINDOW_STARTS}, got {starts!r}")
         self.window, self.context = context + horizon, context
-        self.image_size, self.cache, self.object_flow = image_size, cache, object_flow
-        self.object_masks = object_masks or object_flow
+        self.image_size, self.cache, self.object_masks = image_size, cache, object_masks
         folders = [s for s in sources if is_lerobot_folder(s)]
         files = [p for p in find_episode_files([s for s in sources if s not in folders])
                  if split == "all" or split_of(p) == split]
@@ -211,22 +191,16 @@ class EpisodeDataset(Dataset):
         return item
 
     def _segmentation(self, info: EpisodeInfo, start: int, stop: int) -> dict[str, np.ndarray]:
-        """``segmentation`` (L, H, W) at the image size, object ``centres`` (L, n, 3; m, world frame)
-        and, with ``object_flow``, their ``centre_pixels`` (L, n, 2; x, y at the image size)."""
+        """``segmentation`` (L, H, W) at the image size and object ``centres`` (L, n, 3; m, world frame)."""
         h, w = self.image_size
         if not info.segmented:
-            empty = {"segmentation": np.zeros((stop - start, h, w), np.uint8), "centres": np.zeros((stop - start, 0, 3))}
-            return {**empty, "centre_pixels": np.zeros((stop - start, 0, 2))} if self.object_flow else empty
+            return {"segmentation": np.zeros((stop - start, h, w), np.uint8), "centres": np.zeros((stop - start, 0, 3))}
         f = self._file(info.path)
         masks = read_segmentation(f, info.path, start, stop)
         stored = masks.shape[1:]
         if stored != self.image_size:
             masks = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST) for m in masks])
-        centres = f["misc/object_positions"][start:stop]
-        if not self.object_flow:
-            return {"segmentation": masks, "centres": centres}
-        pixels = project_points(centres.reshape(-1, 3), *read_camera(f, info.path, self.image_size))
-        return {"segmentation": masks, "centres": centres, "centre_pixels": pixels.reshape(*centres.shape[:2], 2)}
+        return {"segmentation": masks, "centres": f["misc/object_positions"][start:stop]}
 
     def _moved_object_masks(self, segmentation: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The moved objects' pixels where they are in each frame together with where they were
@@ -253,8 +227,4 @@ class EpisodeDataset(Dataset):
         if self.object_masks:
             union, arrived = self._moved_object_masks(item["segmentation"], item["centres"])
             out["object_mask"], out["arrived_mask"] = torch.from_numpy(union), torch.from_numpy(arrived)
-        if self.object_flow:
-            steps = np.arange(len(images) - 1)
-            for key, sources in (("object_flow", steps), ("object_displacement", np.minimum(steps, self.context - 1))):
-                out[key] = torch.from_numpy(flow_of_objects(item["segmentation"], item["centre_pixels"], sources))
         return out

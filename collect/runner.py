@@ -49,6 +49,15 @@ def _pooled(stream, stopped: list[str]):
     raise CollectionStopped(stopped[0])
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask, which cgroup, taskset and Slurm
+    limits set), not the machine's."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity masks (macOS)
+        return os.cpu_count() or 1
+
+
 def _ignore_sigint() -> None:
     """Workers leave Ctrl-C to the parent, which terminates them (no traceback per worker)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -59,7 +68,7 @@ class CollectConfig:
     n: int
     out: Path
     seed: int = 0
-    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    workers: int = field(default_factory=usable_cpus)
     image_size: tuple[int, int] = (48, 64)
     policy: str = "grasp"
     shard: tuple[int, int] = (0, 1)  # (k, n): this run collects episodes i with i % n == k

@@ -10,8 +10,9 @@ from collect.files import PathArgumentError, input_file, output_file, output_fol
 from planner.cost import COSTS
 from planner.goals import SUCCESS_RADIUS, GoalError
 from planner.mpc import PLANNERS, MPCConfig
-from planner.predictor import PRECISIONS, ModelMismatch
-from planner.semantic import PROPOSALS, parse_element_names
+from planner.predictor import ModelMismatch
+from planner.semantic import PROPOSALS
+from vpgo.device import PRECISIONS
 
 
 def run_visual_mpc_main(argv: list[str] | None = None) -> None:
@@ -24,8 +25,6 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=None,
                         help="candidates per iteration (cem/icem samples, semantic candidates)")
     parser.add_argument("--iterations", type=int, default=None, help="optimiser iterations per replanning")
-    parser.add_argument("--replan-after", default="", metavar="ELEMENTS",
-                        help="semantic: replan the target after these elements, e.g. lift (comma-separated)")
     parser.add_argument("--model-samples", type=int, default=1, help="model samples averaged per candidate")
     parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
@@ -41,9 +40,10 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
                              "current frame's")
     parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost)
     parser.add_argument("--radius", type=float, default=SUCCESS_RADIUS, help="success radius (m)")
-    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
-    parser.add_argument("--precision", choices=PRECISIONS, default=MPCConfig.precision,
-                        help="of the model's predictions: bf16 autocast (faster) or fp32")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=MPCConfig.device)
+    parser.add_argument("--precision", choices=PRECISIONS[:3], default=MPCConfig.precision,
+                        help="of the model's predictions: auto (bf16 where the hardware computes in it, else "
+                             "fp32), fp32 or bf16")
     parser.add_argument("--out", required=True, help="output directory")
     args = parser.parse_args(argv)
     if args.max_steps < 1 or (args.samples is not None and args.samples < 2) or args.prior_weight < 0:
@@ -53,19 +53,18 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     from vpgo.checkpoint import CheckpointError
 
     cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples,
-                    temperature=args.temperature, precision=args.precision,
+                    temperature=args.temperature, precision=args.precision, device=args.device,
                     require_predicted_gain=args.require_predicted_gain)
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
-                  semantic=replace(cfg.semantic, **semantic, proposals=args.proposals, prior_weight=args.prior_weight,
-                                   replan_after=parse_element_names(args.replan_after)))
+                  semantic=replace(cfg.semantic, **semantic, proposals=args.proposals, prior_weight=args.prior_weight))
     try:
         input_file("--goal", args.goal, "an RGB goal image (PNG)")
         if args.checkpoint:
             input_file("--checkpoint", args.checkpoint, "a VP-GO checkpoint (.pt)")
         output_folder("--out", args.out)
-        result = run_visual_mpc(args.goal, args.out, cfg, args.checkpoint, args.seed, args.device, args.radius)
+        result = run_visual_mpc(args.goal, args.out, cfg, args.checkpoint, args.seed, args.radius)
     except (GoalError, CheckpointError, ModelMismatch, ValueError) as error:
         sys.exit(f"run-visual-mpc: {error}")
     verdict = {None: "not judged (no goal.json for this seed)", True: "SUCCESS", False: "failure"}[result["success"]]

@@ -2,8 +2,7 @@
 
 ``cem`` and ``icem`` plan ``plan_actions`` actions, each repeated ``repeat`` steps (the
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
-executes its movements (replanning the rest after the elements named in the planner's
-``replan_after``), then plans the next from what still differs while the step budget
+executes its movements, then plans the next from what still differs while the step budget
 lasts, some of the image still differs from the goal (``done_fraction``), the observed
 cost keeps falling (``action_patience``) and, after the first action, the model predicts
 the next plan to end nearer the goal than the scene is now (``require_predicted_gain``:
@@ -24,14 +23,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from collect.hierarchy import SEMANTIC_ACTIONS, Movement, perform
+from collect.hierarchy import Movement, perform
 from planner.cost import goal_cost
 from planner.goals import start_episode
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
-from planner.predictor import Imagination, check_model_camera
+from planner.predictor import Imagination
 from planner.proposals import difference_mask
 from planner.semantic import SemanticPlan, SemanticPlanner, SemanticPlannerConfig
 from sim.env import PandaHeapEnv
+from vpgo.device import resolve_device, resolve_precision
+from vpgo.model import CONTEXT_FRAMES
 
 PLANNERS = ("cem", "icem", "semantic", "proposals", "random")
 MODEL_FREE = ("proposals", "random")  # baselines that predict nothing
@@ -59,7 +60,9 @@ class MPCConfig:
     # candidates better than one prior sample (Spearman +0.33 vs +0.28 on benchmarks.cost_ranking's)
     # and reached 12/20 against 10/20 in closed loop (docs/results/visual_mpc/).
     temperature: float = 0.0
-    precision: str = "bf16"  # of the model's predictions (see planner.predictor.Imagination)
+    precision: str = "auto"  # of the model's predictions: auto | fp32 | bf16 (vpgo.device.resolve_precision)
+    device: str = "auto"  # auto | cpu | cuda
+    context: int = CONTEXT_FRAMES  # frames a prediction starts from (run_visual_mpc reads the checkpoint's)
     # Initial action spread (dx, dy, dz m; dyaw rad; gripper): Visual Foresight's, scaled to
     # this environment's 3 cm / 0.2 rad step bounds.
     action_std: tuple[float, ...] = (0.02, 0.02, 0.02, np.pi / 18, 1.0)
@@ -95,15 +98,11 @@ def _uint8(frame: torch.Tensor) -> np.ndarray:
 
 class VisualMPC:
     def __init__(self, env: PandaHeapEnv, model, goal_image: np.ndarray, cfg: MPCConfig = MPCConfig(),
-                 device: str | torch.device = "cpu", observe: Callable[[], dict] | None = None):
+                 observe: Callable[[], dict] | None = None):
         """``observe``, if given, is called after each semantic action and what it returns is kept
         with the action (``"observed"``): a benchmark's judge, never read by the planner."""
         if cfg.planner not in PLANNERS:
             raise ValueError(f"--planner must be one of {PLANNERS}, got {cfg.planner!r}")
-        elements = SEMANTIC_ACTIONS[cfg.semantic.kind].element_names
-        if not set(cfg.semantic.replan_after) <= set(elements[:-1]):
-            raise ValueError(f"--replan-after must name elements of {cfg.semantic.kind} before its last, "
-                             f"{', '.join(elements[:-1])}; got {', '.join(cfg.semantic.replan_after)}")
         comparable = cfg.cost in ("l1", "l2") and cfg.final_weight == 1  # a plan's cost with a frame's
         if cfg.planner == "semantic" and cfg.require_predicted_gain and not comparable:
             raise ValueError("--require-predicted-gain compares the last frame's l1 or l2 cost; got --cost "
@@ -111,19 +110,18 @@ class VisualMPC:
         self.env, self.model, self.cfg, self.observe = env, model, cfg, observe
         self.goal_image = goal_image
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
-        self.imagination = Imagination(model, samples=cfg.samples, temperature=cfg.temperature,
-                                       device=device, precision=cfg.precision) if model is not None else None
-        encoder = getattr(model, "encoder", None)
-        self.cost = lambda frames: goal_cost(frames, self.goal, cfg.cost, cfg.final_weight, encoder)  # noqa: E731
+        self.imagination = None
+        if model is not None:
+            device = resolve_device(cfg.device)
+            self.imagination = Imagination(model, cfg.context, cfg.samples, cfg.temperature,
+                                           resolve_precision(cfg.precision, device), device)
+        self.cost = lambda frames: goal_cost(frames, self.goal, cfg.cost, cfg.final_weight)  # noqa: E731
         bound = env.config.max_translation
         self.high = np.array([bound, bound, bound, env.config.max_rotation, 1.0])
         self.low = -self.high
 
     def run(self, seed: int) -> Trajectory:
         frames, actions = start_episode(self.env, seed)
-        if hasattr(self.model, "cfg"):  # the camera is placed at reset
-            check_model_camera(self.model, self.env.camera_intrinsics(*self.model.cfg.image_size),
-                               *self.env.camera_pose(), "the model")
         trajectory = Trajectory(frames, actions, [None, None], [observed_cost(f, self.goal, self.cfg) for f in frames])
         rng = np.random.default_rng(seed)
         torch.manual_seed(seed)  # the model's latent samples
@@ -203,7 +201,7 @@ class VisualMPC:
                 trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below the current "
                                           f"frame's {trajectory.costs[-1]:.5f}")
                 return
-            if not self._execute_semantic(trajectory, planner, result, rng):
+            if not self._execute_semantic(trajectory, result):
                 trajectory.stop_reason = "step budget used"
                 return
             differing = differing_pixels()
@@ -218,35 +216,24 @@ class VisualMPC:
                 trajectory.stop_reason = f"observed cost did not fall for {since_best} action(s)"
                 return
 
-    def _execute_semantic(self, trajectory: Trajectory, planner: SemanticPlanner, result: SemanticPlan,
-                          rng: np.random.Generator) -> bool:
-        """Execute one semantic action, replanning its rest after the elements named in
-        ``replan_after``, its rest extended while the heap moves (as in collection); False
-        (having stopped before a plan) when the step budget is short."""
-        names = result.action.kind.element_names
-        while True:
-            if len(result.movements) > self.cfg.max_steps - (len(trajectory.actions) - 1):
-                return False
-            trajectory.plan_seconds.append(result.seconds)
-            trajectory.rollouts.append(result.rollouts)
-            trajectory.semantic_actions.append({**result.action.to_json(), "from_element": result.from_element,
-                                                "predicted_cost": result.cost,
-                                                "costs_per_iteration": result.costs_per_iteration})
-            pause = next((k for k in range(result.from_element, len(names) - 1)
-                          if names[k] in self.cfg.semantic.replan_after), None)
-            now = names[result.from_element: len(names) if pause is None else pause + 1]
-            count = next((k for k, m in enumerate(result.movements) if m.element not in now), len(result.movements))
-            predicted = [] if result.predicted is None else [_uint8(p) for p in result.predicted[:count]]
-            first = len(trajectory.actions)
+    def _execute_semantic(self, trajectory: Trajectory, result: SemanticPlan) -> bool:
+        """Execute one semantic action, its rest extended while the heap moves (as in collection);
+        False (having done nothing) when the step budget is short."""
+        if len(result.movements) > self.cfg.max_steps - (len(trajectory.actions) - 1):
+            return False
+        trajectory.plan_seconds.append(result.seconds)
+        trajectory.rollouts.append(result.rollouts)
+        trajectory.semantic_actions.append({**result.action.to_json(), "predicted_cost": result.cost,
+                                            "costs_per_iteration": result.costs_per_iteration})
+        predicted = [] if result.predicted is None else [_uint8(p) for p in result.predicted]
+        first = len(trajectory.actions)
 
-            def act(movement: Movement) -> None:
-                k = len(trajectory.actions) - first
-                self._act(trajectory, movement.action, predicted[k] if k < len(predicted) else None)
+        def act(movement: Movement) -> None:
+            k = len(trajectory.actions) - first
+            self._act(trajectory, movement.action, predicted[k] if k < len(predicted) else None)
 
-            perform(self.env, result.movements[:count], act)
-            if pause is None:
-                return True
-            result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng, result.action, pause + 1)
+        perform(self.env, result.movements, act)
+        return True
 
     def _run_random(self, trajectory: Trajectory, rng: np.random.Generator) -> None:
         for _ in range(self.cfg.max_steps):

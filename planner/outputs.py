@@ -9,6 +9,7 @@ import numpy as np
 
 from collect.files import atomic_write, recorded_path
 from planner.mpc import Trajectory
+from vpgo.device import Precision
 from sim.media import contact_sheet, upscale, write_gif, write_png
 
 
@@ -29,8 +30,12 @@ def write_run(out: str | Path, trajectory: Trajectory, goal: np.ndarray, result:
     return paths
 
 
-def summary(trajectory: Trajectory, planner: str, seed: int, checkpoint: str | None, success: dict | None) -> dict:
-    return {"planner": planner, "seed": seed, "checkpoint": recorded_path(checkpoint), "steps": len(trajectory.actions) - 1,
+def summary(trajectory: Trajectory, planner: str, seed: int, checkpoint: str | None, success: dict | None,
+            precision: Precision | None = None) -> dict:
+    """What result.json records; ``precision``: the model's, and why (None without a model)."""
+    return {"planner": planner, "seed": seed, "checkpoint": recorded_path(checkpoint),
+            "precision": None if precision is None else {"name": precision.name, "reason": precision.reason},
+            "steps": len(trajectory.actions) - 1,
             "stop_reason": trajectory.stop_reason, "cost_per_step": trajectory.costs,
             "initial_cost": trajectory.costs[0], "final_cost": trajectory.costs[-1],
             "planning_seconds_per_replan": trajectory.plan_seconds, "rollouts_per_replan": trajectory.rollouts,

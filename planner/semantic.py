@@ -12,24 +12,19 @@ cloud and targets from the workspace; later ones refit a Gaussian to the elites.
 With a ``prior_weight``, the goal image stays in the cost too: a candidate pays for its
 distance from the proposals' centre, so the model's ranking moves the plan only as far
 as its predicted gain outweighs what the image says.
-
-Replanning part-way (``plan(..., committed=action, from_element=k)``) keeps what the
-executed elements committed to (grasp point, yaw, opening) and searches the target
-again, predicting only elements k.. from the frames observed so far: a shorter,
-better-predicted horizon for the drop.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from collect.grasp_sampler import SamplerConfig, grasp_at, heap_points
-from collect.hierarchy import SEMANTIC_ACTIONS, Movement, SemanticAction, SemanticActionType, elementary_movements
+from collect.hierarchy import SEMANTIC_ACTIONS, Movement, SemanticAction, elementary_movements
 from planner.predictor import Imagination
 from planner.proposals import ProposalConfig, Proposals, propose
 from sim.env import PandaHeapEnv
@@ -38,12 +33,11 @@ from sim.env import PandaHeapEnv
 @dataclass(frozen=True)
 class SemanticPlannerConfig:
     iterations: int = 3
-    candidates: int = 32  # per iteration: 96 rollouts, 6.7 s a plan on 2 cores in bf16 (benchmarks.plan_time)
+    candidates: int = 32  # per iteration: 96 rollouts (benchmarks.plan_time times a plan)
     elites: int = 6
     yaw_std: float = 0.0  # rad, first-iteration spread of the yaw offset: the heuristic's yaw by default
     proposals: str = "goal"  # first-iteration grasp points and targets: "goal" (read from the image) or "uniform"
     kind: str = "grasp_and_move"
-    replan_after: tuple[str, ...] = ()  # element names after which the rest is replanned, e.g. ("lift",)
     # Weight of the goal image's prior: each candidate's cost gains this many times the first
     # iteration's median cost per (PRIOR_LENGTH)^2 of squared distance of its grasp and target
     # from the proposals' centre. 0 ranks by the model alone: on benchmarks.cost_ranking's 20
@@ -55,18 +49,12 @@ class SemanticPlannerConfig:
 @dataclass
 class SemanticPlan:
     action: SemanticAction
-    movements: list[Movement]  # of elements from_element.. of the action
-    from_element: int
+    movements: list[Movement]
     predicted: torch.Tensor | None  # (T, 3, H, W): the best candidate's first model sample; None unpredicted
     cost: float  # the model's predicted cost of the plan (the search minimised it plus the prior's)
     rollouts: int
     seconds: float
     costs_per_iteration: list[float]  # the best objective (model cost plus prior) after each iteration
-
-
-def parse_element_names(text: str) -> tuple[str, ...]:
-    """``--replan-after``'s comma-separated element names."""
-    return tuple(name.strip() for name in text.split(",") if name.strip())
 
 
 def movement_batch(movements: list[list[Movement]]) -> np.ndarray:
@@ -154,7 +142,7 @@ class SemanticPlanner:
             return None
         proposals = propose(env, points, frame, self.goal_image, self.proposal_cfg)
         action = self.candidate(env, points, self.central_theta(env, points, proposals))
-        return SemanticPlan(action, elementary_movements(env, action), 0, None, float("nan"), 0,
+        return SemanticPlan(action, elementary_movements(env, action), None, float("nan"), 0,
                             time.perf_counter() - started, [])
 
     def target(self, env: PandaHeapEnv, xy: np.ndarray) -> np.ndarray:
@@ -169,42 +157,23 @@ class SemanticPlanner:
                         SEMANTIC_ACTIONS[self.cfg.kind], yaw_offset=float(theta[4]))
 
     def plan(self, env: PandaHeapEnv, frames: list[np.ndarray], past_actions: list[np.ndarray],
-             rng: np.random.Generator, committed: SemanticAction | None = None,
-             from_element: int = 0) -> SemanticPlan | None:
-        """The best semantic action from the current scene, or None when the heap looks empty.
-
-        With ``committed``, only its target is searched (the committed one stays a candidate)
-        and only elements ``from_element``.. are planned, from the current commanded pose.
-        """
+             rng: np.random.Generator) -> SemanticPlan | None:
+        """The best semantic action from the current scene, or None when the heap looks empty."""
         started = time.perf_counter()
         cfg = self.cfg
         points = heap_points(env, self.sampler)
+        if len(points) == 0:
+            return None
         proposals = self.read_goal(env, points, frames[-1])
-        prior = bool(cfg.prior_weight) and proposals is not None
-        if committed is None:
-            if len(points) == 0:
-                return None
-            thetas = self.first_thetas(env, points, proposals, rng)
-            anchor = thetas[0, :4].copy() if prior else None  # the proposals' centre: grasp and target xy
-            kind = SEMANTIC_ACTIONS[cfg.kind]
-
-            def make(theta: np.ndarray) -> SemanticAction:
-                return self.candidate(env, points, theta)
-        else:
-            thetas = self.draw_targets(env, proposals, cfg.candidates, rng)
-            thetas[0] = committed.target_point[:2]
-            anchor = medoid(proposals.target_points[:, :2]) if prior and len(proposals.target_points) else None
-            kind = committed.kind
-
-            def make(theta: np.ndarray) -> SemanticAction:
-                return replace(committed, target_point=self.target(env, theta))
-        remaining = SemanticActionType(kind.name, kind.elements[from_element:])
+        thetas = self.first_thetas(env, points, proposals, rng)
+        # The proposals' centre (grasp and target xy), which the goal image's prior keeps candidates near.
+        anchor = thetas[0, :4].copy() if cfg.prior_weight and proposals is not None else None
         best, best_objective, rollouts, history, scale = None, np.inf, 0, [], None
         for iteration in range(cfg.iterations):
             if iteration:
                 thetas = mean + std * rng.standard_normal(thetas.shape)
-            actions = [make(theta) for theta in thetas]
-            movements = [elementary_movements(env, replace(a, kind=remaining)) for a in actions]
+            actions = [self.candidate(env, points, theta) for theta in thetas]
+            movements = [elementary_movements(env, a) for a in actions]
             predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements),
                                                   env.ee_state())
             costs = objective = self.cost(predicted).numpy()
@@ -218,7 +187,7 @@ class SemanticPlanner:
             i = order[0]
             if objective[i] < best_objective:
                 best_objective = float(objective[i])
-                best = SemanticPlan(actions[i], movements[i], from_element, predicted[i, 0, : len(movements[i])],
+                best = SemanticPlan(actions[i], movements[i], predicted[i, 0, : len(movements[i])],
                                     float(costs[i]), 0, 0.0, [])
             history.append(best_objective)
         best.rollouts, best.seconds, best.costs_per_iteration = rollouts, time.perf_counter() - started, history

@@ -22,6 +22,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from collect.runner import usable_cpus
 from scripts.scales import SCALES, Scale
 
 BIN = Path(sys.executable).parent
@@ -35,7 +36,7 @@ def stages(scale: Scale, out: Path, pretrain_data: str | None) -> list[tuple[str
         folder = out / f"{policy}_episodes"
         return [(f"collect {policy} {k}/{scale.shards}",
                  [str(BIN / "collect-episodes"), "--n", str(n), "--policy", policy, "--out", str(folder),
-                  "--shard", f"{k}/{scale.shards}", "--workers", str(min(2, os.cpu_count() or 1)), "--quiet",
+                  "--shard", f"{k}/{scale.shards}", "--workers", str(min(2, usable_cpus())), "--quiet",
                   *seed_args], folder / (f"summary_shard{k}of{scale.shards}.json" if scale.shards > 1
                                           else "summary.json"))
                 for k in range(scale.shards)]

@@ -35,7 +35,7 @@ class Scale:
 SCALES = {
     "smoke": Scale(6, 6, 2, "tiny", 4, 4, 2, "2", "fp32", 2, 3, 1,
                    ["--planner", "cem", "--samples", "8", "--iterations", "1", "--max-steps", "1"]),
-    "cpu": Scale(500, 500, 1, "small", 2000, 2000, 16, "1", "fp32", 20, 256, 2, ["--planner", "semantic"]),
-    "paper": Scale(5000, 5000, 1, "paper", 400_000, 100_000, 16, "gpu", "bf16", 100, 256, None,
+    "cpu": Scale(500, 500, 1, "small", 2000, 2000, 16, "1", "auto", 20, 256, 2, ["--planner", "semantic"]),
+    "paper": Scale(5000, 5000, 1, "paper", 400_000, 100_000, 16, "gpu", "auto", 100, 256, None,
                    ["--planner", "semantic", "--samples", "64", "--model-samples", "4", "--device", "cuda"]),
 }

@@ -15,14 +15,14 @@ OUT=${OUT:-outputs/default_model}
 # It was stopped by SIGINT at step 426; the learning rate is constant after warm-up and
 # the curriculum depends on the step only, so --steps 426 gives the same state.
 "$BIN/train-vpgo" --data "$OUT/grasp" --config small --windows action --horizon 43 --curriculum 800 \
-    --skips last_context --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 426 \
+    --change-weight 4 --free-bits 1 --precision auto --batch-size 8 --steps 426 \
     --checkpoint-every 50 --val-every 200 --cache --out "$OUT/stage1"
 # Stage 2: scheduled sampling (the model's own frame fed back with probability 0.7 after
 # the context, ramped over 200 steps), so the arm's motion has to come from the actions.
 # Stopped by SIGINT at step 802 (same argument as above).
 "$BIN/train-vpgo" --data "$OUT/grasp" --config small --init "$OUT/stage1/final.pt" --windows action \
-    --horizon 43 --curriculum 300 --own-frames 0.7 --own-frames-ramp 200 --skips last_context \
-    --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 802 --checkpoint-every 50 \
+    --horizon 43 --curriculum 300 --own-frames 0.7 --own-frames-ramp 200 \
+    --change-weight 4 --free-bits 1 --precision auto --batch-size 8 --steps 802 --checkpoint-every 50 \
     --val-every 200 --cache --out "$OUT/stage2"
 # Stage 3, on the first 1646 episodes (the collection resumed): the own frame fed back with
 # probability 0.9 from the start, and the learning rate warmed up again over 200 steps,
@@ -31,8 +31,8 @@ OUT=${OUT:-outputs/default_model}
 # schedules differ by under 1 %.) This stage took validation PSNR from 19.0 to 22.6 dB.
 "$BIN/collect-episodes" --n 1646 --out "$OUT/grasp" --seed 0
 "$BIN/train-vpgo" --data "$OUT/grasp" --config small --init "$OUT/stage2/final.pt" --windows action \
-    --horizon 43 --curriculum 0 --own-frames 0.9 --own-frames-ramp 0 --skips last_context \
-    --change-weight 4 --free-bits 1 --precision bf16 --batch-size 8 --steps 600 --min-lr 1e-4 \
+    --horizon 43 --curriculum 0 --own-frames 0.9 --own-frames-ramp 0 \
+    --change-weight 4 --free-bits 1 --precision auto --batch-size 8 --steps 600 --min-lr 1e-4 \
     --checkpoint-every 50 --val-every 250 --cache --out "$OUT/stage3"
 "$BIN/python" -m vpgo.export "$OUT/stage3/final.pt" vpgo/weights/vpgo_small_grasp.pt
 mkdir -p examples/sequences

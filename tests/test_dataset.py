@@ -81,30 +81,6 @@ def test_object_masks_cover_the_objects_that_move_in_a_window_and_where_they_arr
     assert (arrived <= mask.numpy()).all() and (mask.numpy() & ~arrived)[-1].any()
 
 
-@pytest.mark.parametrize("key", ["object_flow", "object_displacement"])
-def test_object_flow_points_each_object_pixel_to_where_its_object_was_in_its_source(episode_dir, key):
-    """object_flow's source is the frame a step earlier; object_displacement's the anchor (that frame
-    within the context, the last context frame after it)."""
-    from vpgo.model import warp
-
-    dataset = EpisodeDataset([episode_dir], split="all", context=2, horizon=40, object_flow=True, starts="action")
-    start = dataset.windows[0][1]
-    episode = read_episode(dataset.episodes[0].path)
-    segmentation = torch.from_numpy(episode.segmentation[start: start + 42].astype(np.int64))
-    flow = dataset[0][key]
-    assert flow.shape == (41, 2, 48, 64)
-    assert torch.equal(torch.isfinite(flow[:, 0]), segmentation[1:] > 0)  # known exactly where an object is seen
-    carried = int(np.linalg.norm(np.diff(episode.object_positions[start: start + 42], axis=0), axis=-1).sum(0).argmax())
-    sources = torch.arange(41) if key == "object_flow" else torch.arange(41).clamp(max=1)
-    now, before = segmentation[1:] == carried + 1, (segmentation[sources] == carried + 1).float()[:, None]
-    moving = flow.nan_to_num().norm(dim=1).amax((1, 2)) > 2  # frames where it moved 2 pixels or more
-    assert moving.sum() >= 3
-
-    def landing(f: torch.Tensor) -> float:  # the share of its pixels whose source lies on it in the source frame
-        return float((warp(before, f)[:, 0] > 0.5)[now & moving[:, None, None]].float().mean())
-    assert landing(flow.nan_to_num()) > landing(torch.zeros_like(flow)) + 0.1
-
-
 def test_cached_windows_equal_uncached_ones(episode_dir):
     plain = EpisodeDataset([episode_dir], split="all", stride=5)
     cached = EpisodeDataset([episode_dir], split="all", stride=5, cache=True)

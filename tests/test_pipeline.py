@@ -107,7 +107,7 @@ def test_each_foresight_option_reaches_the_training_config():
 
     for options in VARIANTS.values():
         cfg = train_config(["--data", "d", "--out", "o", *flags(options, 100)])
-        assert (cfg.windows, cfg.horizon, cfg.skips, cfg.curriculum) == ("action", HORIZON, options["skips"], 50)
+        assert (cfg.windows, cfg.horizon, cfg.curriculum) == ("action", HORIZON, 50)
         assert (cfg.change_weight, cfg.free_bits, cfg.own_frames) == tuple(
             float(options[k]) for k in ("change-weight", "free-bits", "own-frames"))
 
@@ -117,8 +117,8 @@ def test_the_foresight_experiment_trains_and_scores_its_options_for_whole_action
                                                                                     smoke_grasp_data):
     from scripts.experiments import foresight
 
-    # One variant end to end (skips from the latest frame, change-weighted L1, free bits: none
-    # of them the paper's); the test above covers the flags of the rest.
+    # One variant end to end (change-weighted L1, free bits: neither the paper's); the test above
+    # covers the flags of the rest.
     variants = dict(list(foresight.VARIANTS.items())[1:2])
     monkeypatch.setattr(foresight, "VARIANTS", variants)
     monkeypatch.setattr(sys, "argv", [foresight.__file__])  # names the table
@@ -127,7 +127,6 @@ def test_the_foresight_experiment_trains_and_scores_its_options_for_whole_action
     assert all(f"| {name} | " in table for name in variants)
     for index, options in enumerate(variants.values()):
         saved = load_checkpoint(tmp_path / f"foresight_{index}" / "final.pt")
-        assert (saved["train_config"]["horizon"], saved["model_config"]["skips"]) == (foresight.HORIZON,
-                                                                                     options["skips"])
+        assert saved["train_config"]["horizon"] == foresight.HORIZON
         metrics = json.loads((tmp_path / f"foresight_{index}" / "evaluation" / "metrics.json").read_text())
         assert metrics["protocol"]["horizon"] == foresight.HORIZON and "object_psnr" in metrics["results"]["model"]

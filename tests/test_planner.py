@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from collect.episode import ELEMENT_VOCABULARY
-from collect.hierarchy import GRASP_AND_MOVE, MAX_REST_EXTENSION, SemanticAction
+from collect.hierarchy import GRASP_AND_MOVE, SemanticAction
 from planner.cost import goal_cost
 from collect.grasp_sampler import SamplerConfig, heap_points, object_at
 from planner.goals import (GOAL_SAMPLER, PERTURBATION, GoalError, judge, make_goal, perturbed_action, read_goal_image,
@@ -22,9 +22,15 @@ from planner.run import run_visual_mpc
 from planner.proposals import propose
 from planner.semantic import SemanticPlan, SemanticPlanner, SemanticPlannerConfig
 from sim import PandaHeapEnv
-from vpgo.model import CONFIGS, VPGOConfig
+from vpgo.device import resolve_precision
+from vpgo.model import CONFIGS, CONTEXT_FRAMES, VPGOConfig
 
 LOW, HIGH = -np.ones(2), np.ones(2)
+
+
+def imagine(model) -> Imagination:
+    """The planners' predictions of ``model``: one fp32 sample per candidate at temperature 1."""
+    return Imagination(model, CONTEXT_FRAMES, 1, 1.0, resolve_precision("fp32", "cpu"), torch.device("cpu"))
 
 
 def point_mass_cost(target):
@@ -85,7 +91,7 @@ class BlobModel:
 def test_cem_drives_an_analytic_video_model_to_the_goal_image():
     model = BlobModel()
     goal = model.predict(torch.zeros(1, 2, 3, 24, 32), torch.tensor([[[0, 0, 0, 0, 0], [0.05, -0.03, 0, 0, 0]]]))
-    imagination = Imagination(model)
+    imagination = imagine(model)
     frames, past = np.zeros((2, 24, 32, 3), np.uint8), np.zeros((1, 5))
 
     def score(candidates):
@@ -103,7 +109,7 @@ def test_semantic_planner_produces_valid_hierarchical_actions(tiny_checkpoint):
     env = PandaHeapEnv()
     frames, actions = start_episode(env, 3)
     goal = torch.from_numpy(frames[-1]).permute(2, 0, 1).float() / 255
-    planner = SemanticPlanner(Imagination(model_from_checkpoint(tiny_checkpoint)), lambda f: goal_cost(f, goal),
+    planner = SemanticPlanner(imagine(model_from_checkpoint(tiny_checkpoint)), lambda f: goal_cost(f, goal),
                               SemanticPlannerConfig(iterations=2, candidates=6, elites=2))
     plan = planner.plan(env, frames, actions, np.random.default_rng(0))
     assert plan.rollouts == 12 and len(plan.costs_per_iteration) == 2
@@ -163,27 +169,6 @@ def test_closed_loop_runs_write_all_outputs(goal_task, tiny_checkpoint, tmp_path
     assert isinstance(result["success"], bool) and (tmp_path / "sem" / "video.gif").is_file()
 
 
-def test_semantic_replanning_keeps_the_grasp_and_searches_only_the_rest(goal_task, tiny_checkpoint):
-    from vpgo.checkpoint import model_from_checkpoint
-
-    env = PandaHeapEnv()
-    cfg = MPCConfig(planner="semantic", semantic=SemanticPlannerConfig(iterations=1, candidates=3, elites=2,
-                                                                       replan_after=("lift",)))
-    trajectory = VisualMPC(env, model_from_checkpoint(tiny_checkpoint), iio.imread(goal_task[0]), cfg).run(1000)
-    first, again = trajectory.semantic_actions[:2]
-    assert (first["from_element"], again["from_element"]) == (0, GRASP_AND_MOVE.element_names.index("lift") + 1)
-    assert again["grasp_point"] == first["grasp_point"] and again["yaw"] == first["yaw"]
-    assert trajectory.rollouts[:2] == [3, 3] and len(trajectory.plan_seconds) >= 2
-    # The replanned rest is executed: the episode goes on to the drop, with a prediction for every
-    # planned step (the rest's extension while the heap still moves was not planned, nor predicted).
-    assert len(trajectory.actions) - 1 >= 40 and all(p is not None for p in trajectory.predicted[2:42])
-    assert sum(p is None for p in trajectory.predicted[2:]) <= MAX_REST_EXTENSION
-    with pytest.raises(ValueError, match="--replan-after must name elements of grasp_and_move"):
-        VisualMPC(env, None, iio.imread(goal_task[0]), replace(cfg, semantic=SemanticPlannerConfig(
-            replan_after=("rest",))))
-    env.close()
-
-
 def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_checkpoint):
     from vpgo.checkpoint import model_from_checkpoint
 
@@ -191,7 +176,7 @@ def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_che
     frames, actions = start_episode(env, 1000)
     goal_image = iio.imread(goal_task[0])
     goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
-    imagination = Imagination(model_from_checkpoint(tiny_checkpoint))
+    imagination = imagine(model_from_checkpoint(tiny_checkpoint))
 
     def plan(prior_weight: float) -> SemanticPlan:
         cfg = SemanticPlannerConfig(iterations=2, candidates=6, elites=2, prior_weight=prior_weight)
@@ -222,7 +207,7 @@ def test_a_required_predicted_gain_stops_after_the_first_action_at_a_plan_predic
     assert len(trajectory.semantic_actions) == 1 and len(trajectory.actions) > 40
     assert trajectory.stop_reason.startswith("the best plan's predicted cost")
     with pytest.raises(ValueError, match="l1 or l2"):
-        VisualMPC(env, None, iio.imread(goal_task[0]), replace(cfg, cost="feature"))
+        VisualMPC(env, None, iio.imread(goal_task[0]), replace(cfg, final_weight=0.5))
     env.close()
 
 
@@ -257,25 +242,6 @@ def test_bad_goal_images_are_refused_clearly(tmp_path):
     iio.imwrite(tmp_path / "big.png", np.full((96, 128, 3), 200, np.uint8))
     with pytest.warns(UserWarning, match="96x128 resized to the camera's 48x64"):
         assert read_goal_image(tmp_path / "big.png", (48, 64)).shape == (48, 64, 3)
-
-
-def test_a_gripper_path_model_is_refused_by_an_environment_with_another_camera():
-    from planner.predictor import check_model_camera
-    from vpgo.model import CONFIGS, VPGO
-
-    env = PandaHeapEnv()
-    try:
-        env.reset(seed=0)
-        k, position, rotation = env.camera_intrinsics(48, 64), *env.camera_pose()
-        camera = tuple(map(float, (k.fx, k.fy, k.cx, k.cy, *position, *rotation.ravel())))
-        check_model_camera(VPGO(replace(CONFIGS["tiny"], transport=True, gripper_camera=camera)), k, position,
-                           rotation, "own.pt")
-        moved = VPGO(replace(CONFIGS["tiny"], transport=True,
-                             gripper_camera=(*camera[:4], camera[4] + 0.05, *camera[5:])))
-        with pytest.raises(ModelMismatch, match="training camera at .*; the environment's camera is at"):
-            VisualMPC(env, moved, np.zeros((48, 64, 3), np.uint8)).run(seed=0)
-    finally:
-        env.close()
 
 
 def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
@@ -352,7 +318,7 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
         from collect.hierarchy import elementary_movements
 
         action = next(plans, None)  # then: the heap looks empty
-        return None if action is None else SemanticPlan(action, elementary_movements(env, action), 0, None, float("nan"), 0, 0.0, [])
+        return None if action is None else SemanticPlan(action, elementary_movements(env, action), None, float("nan"), 0, 0.0, [])
 
     monkeypatch.setattr(SemanticPlanner, "central_proposal", next_plan)
     trajectory = VisualMPC(env, None, read_goal_image(path, env.config.image_size), MPCConfig(planner="proposals"),
@@ -388,8 +354,8 @@ def test_goal_costs_score_what_they_say():
     last_only = goal_cost(frames, goal, "l2", final_weight=1.0)
     assert last_only.tolist() == pytest.approx([0.0, 0.01])
     assert goal_cost(frames, goal, "l1", final_weight=1.0).tolist() == pytest.approx([0.0, 0.1])
-    summed = goal_cost(frames, goal, "l2_sum")  # VP2: every frame, summed over pixels
-    assert summed.tolist() == pytest.approx([2 * 60 * 0.25, 60 * 0.01])
+    ramped = goal_cost(frames, goal, "l2", final_weight=0.5)  # half on the last, the rest rising to it
+    assert ramped.tolist() == pytest.approx([0.5 * (1 / 3 + 2 / 3) * 0.25, 0.5 * 0.01])
     with pytest.raises(ValueError, match="cost must be one of"):
         goal_cost(frames, goal, "l3")
 
@@ -420,19 +386,19 @@ def test_the_ranking_probe_varies_only_the_part_it_names(goal_task, tiny_checkpo
 
     env = PandaHeapEnv()
     model = model_from_checkpoint(tiny_checkpoint).eval()
-    grasps = probe_task(env, model, *goal_task, candidates=3, samples=1, vary="grasp")
+    cfg = MPCConfig(precision="fp32", semantic=SemanticPlannerConfig(candidates=3))
+    grasps = probe_task(env, model, *goal_task, cfg, vary="grasp")
     assert len({tuple(r["theta"][2:4]) for r in grasps}) == 1 and len({tuple(r["theta"][:2]) for r in grasps}) > 1
-    targets = probe_task(env, model, *goal_task, candidates=3, samples=1, vary="target")
-    assert len({tuple(r["theta"]) for r in targets}) == 3
-    # Candidate 0 of both is the central action: executed up to its lift and then the rest,
-    # it lands where it lands executed whole.
-    assert targets[0]["moved_object_error"] == pytest.approx(grasps[0]["moved_object_error"], abs=0.005)
+    both = probe_task(env, model, *goal_task, cfg, vary="both")
+    assert len({tuple(r["theta"][2:4]) for r in both}) == 3
+    # Candidate 0 of both is the central action, with the same real outcome.
+    assert both[0]["moved_object_error"] == pytest.approx(grasps[0]["moved_object_error"], abs=1e-6)
     # --real-from: the same candidates take their real outcomes from the earlier rows, unsimulated.
     known = {(r["seed"], r["candidate"]): r | {"moved_object_error": 1.0 + i} for i, r in enumerate(grasps)}
-    reused = probe_task(env, model, *goal_task, candidates=3, samples=1, vary="grasp", known=known)
+    reused = probe_task(env, model, *goal_task, cfg, vary="grasp", known=known)
     assert [r["moved_object_error"] for r in reused] == [1.0, 2.0, 3.0]
     assert [r["theta"] for r in reused] == [r["theta"] for r in grasps]
     moved = {key: row | {"theta": [x + 0.01 for x in row["theta"]]} for key, row in known.items()}
     with pytest.raises(ValueError, match="other parameters"):
-        probe_task(env, model, *goal_task, candidates=3, samples=1, vary="grasp", known=moved)
+        probe_task(env, model, *goal_task, cfg, vary="grasp", known=moved)
     env.close()

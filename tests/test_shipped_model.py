@@ -65,6 +65,8 @@ def test_shipped_model_predicts_the_example_goal_better_than_no_change():
     from collect.hierarchy import elementary_movements
     from planner.predictor import Imagination
     from planner.semantic import movement_batch
+    from vpgo.device import resolve_precision
+    from vpgo.model import CONTEXT_FRAMES
 
     goal = json.loads((EXAMPLES / "goal.json").read_text())
     goal_image = torch.from_numpy(iio.imread(EXAMPLES / "goal.png")).permute(2, 0, 1).float()[None] / 255
@@ -73,7 +75,8 @@ def test_shipped_model_predicts_the_example_goal_better_than_no_change():
     movements = elementary_movements(env, SemanticAction.from_json(goal["action"]))
     env.close()
     torch.manual_seed(0)
-    imagination = Imagination(model_from_checkpoint(DEFAULT_CHECKPOINT).eval(), samples=4, precision="fp32")
+    imagination = Imagination(model_from_checkpoint(DEFAULT_CHECKPOINT).eval(), CONTEXT_FRAMES, 4, 1.0,
+                              resolve_precision("fp32", "cpu"), torch.device("cpu"))
     final = imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch([movements]))[0, :, -1]
     start = torch.from_numpy(frames[-1]).permute(2, 0, 1).float()[None] / 255
     predicted, unchanged = psnr(final, goal_image.expand_as(final)).mean().item(), psnr(start, goal_image).item()

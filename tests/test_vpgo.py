@@ -7,9 +7,12 @@ import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
+import warnings
+
 import h5py
 import pytest
 import torch
+import torch.nn.functional as F
 
 from vpgo.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
 from vpgo.model import CONFIGS, ENCODERS, VPGO, VPGOConfig, count_parameters
@@ -19,46 +22,57 @@ from vpgo.train import TrainConfig, TrainingDiverged, lr_factor, train
 def batch(b=2, t=4, cfg: VPGOConfig = CONFIGS["tiny"]):
     g = torch.Generator().manual_seed(0)
     return (torch.rand(b, t, 3, *cfg.image_size, generator=g), torch.randn(b, t - 1, 5, generator=g),
-            torch.randn(b, t, 5, generator=g), torch.zeros(b, t - 1, dtype=torch.long))
+            torch.randn(b, t, 5, generator=g))
 
 
 @pytest.mark.parametrize("name", ["tiny", "small", "paper"])
 def test_shapes_for_every_config(name):
     cfg = CONFIGS[name]
     model = VPGO(cfg)
-    images, actions, states, labels = batch(1, 3, cfg)
-    out = model(images, actions, states, labels)
+    images, actions, states = batch(1, 3, cfg)
+    out = model(images, actions, states)
     assert out["frames"].shape == (1, 2, 3, 48, 64) and out["kl"].shape == (1, 2)
     assert 0 <= out["frames"].min() and out["frames"].max() <= 1
 
 
 @pytest.mark.parametrize("encoder", sorted(ENCODERS))
-@pytest.mark.parametrize("inputs", [{}, {"use_state": True}, {"use_labels": True}, {"action_offsets": True}])
-def test_encoders_and_optional_inputs(encoder, inputs):
-    model = VPGO(replace(CONFIGS["tiny"], encoder=encoder, **inputs))
-    images, actions, states, labels = batch()
-    assert model(images, actions, states, labels)["frames"].shape == (2, 3, 3, 48, 64)
-    assert model.predict(images[:, :2], actions, samples=3, states=states[:, :2],
-                         labels=labels).shape == (2, 3, 2, 3, 48, 64)
+@pytest.mark.parametrize("use_state", [False, True])
+def test_encoders_and_optional_inputs(encoder, use_state):
+    model = VPGO(replace(CONFIGS["tiny"], encoder=encoder, use_state=use_state))
+    images, actions, states = batch()
+    assert model(images, actions, states)["frames"].shape == (2, 3, 3, 48, 64)
+    assert model.predict(images[:, :2], actions, samples=3, states=states[:, :2]).shape == (2, 3, 2, 3, 48, 64)
 
 
-def test_action_offsets_condition_each_step_on_the_translation_and_yaw_commanded_so_far():
-    model = VPGO(replace(CONFIGS["tiny"], action_offsets=True))
-    images, actions, _, _ = batch(t=4)
-    seen = []
-    model.offset_encoder.register_forward_hook(lambda module, inputs, output: seen.append(inputs[0]))
-    model(images, actions)
-    expected = actions[..., :4].cumsum(1) / torch.tensor([0.1, 0.1, 0.1, 1.5])
-    assert torch.allclose(torch.stack(seen, 1), expected)
-    seen.clear()
-    model.predict(images[:, :2], actions, samples=2)
-    assert torch.allclose(torch.stack(seen, 1), expected.repeat_interleave(2, dim=0))
+def test_the_decoder_sums_its_parts_of_the_concatenated_convolution():
+    decoder = VPGO(CONFIGS["tiny"]).decoder
+    h = torch.randn(2, CONFIGS["tiny"].rnn_channels, 3, 4)
+    skips = [torch.randn(2, c, 48 // 2**i, 64 // 2**i) for i, c in enumerate(VPGO(CONFIGS["tiny"]).encoder.channels)]
+    x = h  # the decoder as written in the paper: upsample, concatenate, convolve
+    for block, skip in zip(decoder.blocks, reversed(skips)):
+        x = block(torch.cat([F.interpolate(x, size=skip.shape[-2:], mode="nearest"), skip], 1))
+    torch.testing.assert_close(decoder(h, decoder.skip_terms(skips)), torch.sigmoid(decoder.out(x)), atol=1e-5,
+                               rtol=1e-4)
+
+
+def test_a_shared_context_predicts_what_one_context_per_row_does():
+    model = VPGO(CONFIGS["tiny"]).eval()
+    images, actions, states = batch(3, 5)
+    shared = images[:1, :2]
+    for temperature in (0.0, 1.0):
+        torch.manual_seed(1)
+        broadcast = model.predict(shared, actions, samples=2, states=states[:1, :2], temperature=temperature)
+        torch.manual_seed(1)
+        per_row = model.predict(shared.expand(3, -1, -1, -1, -1), actions, samples=2,
+                                states=states[:1, :2].expand(3, -1, -1), temperature=temperature)
+        torch.testing.assert_close(broadcast, per_row, atol=1e-5, rtol=1e-4)
 
 
 def test_parameter_counts():
-    paper = count_parameters(VPGO(CONFIGS["paper"]))
+    with torch.device("meta"):  # shapes only: no memory or time for 122M weights
+        paper, small = (count_parameters(VPGO(CONFIGS[name])) for name in ("paper", "small"))
     assert abs(paper - 129e6) / 129e6 < 0.10, paper
-    assert count_parameters(VPGO(CONFIGS["small"])) <= 5e6
+    assert small <= 5e6
 
 
 def test_posterior_sees_x_t_and_prior_does_not():
@@ -66,7 +80,7 @@ def test_posterior_sees_x_t_and_prior_does_not():
     calls = {"prior": [], "posterior": []}
     for name in calls:
         getattr(model, name).register_forward_hook(lambda m, i, o, name=name: calls[name].append(o[0].clone()))
-    images, actions, states, labels = batch(1, 3)
+    images, actions, _ = batch(1, 3)
     model(images, actions)
     changed = images.clone()
     changed[:, 2] = 1 - changed[:, 2]  # only the last frame, x_2
@@ -79,7 +93,7 @@ def test_posterior_sees_x_t_and_prior_does_not():
 
 def test_prior_samples_differ_and_are_reproducible():
     model = VPGO(CONFIGS["tiny"]).eval()
-    images, actions, _, _ = batch()
+    images, actions, _ = batch()
     torch.manual_seed(1)
     first = model.predict(images[:, :2], actions, samples=4)
     torch.manual_seed(1)
@@ -89,7 +103,7 @@ def test_prior_samples_differ_and_are_reproducible():
 
 def test_temperature_zero_rolls_out_the_prior_mean():
     model = VPGO(CONFIGS["tiny"]).eval()
-    images, actions, _, _ = batch()
+    images, actions, _ = batch()
     mean = model.predict(images[:, :2], actions, samples=3, temperature=0.0)
     # Equal up to rounding: rows of one batch may take differently blocked kernels (seen on AMD EPYC).
     torch.testing.assert_close(mean[:, 1:], mean[:, :1].expand_as(mean[:, 1:]), rtol=0, atol=1e-5)
@@ -222,260 +236,24 @@ def test_checkpoints_from_before_a_config_field_existed_load_with_its_default(tm
     from vpgo.checkpoint import check_same_config, save_checkpoint
 
     config = asdict(CONFIGS["tiny"])
-    del config["action_offsets"]  # a checkpoint saved before the field was added
+    del config["use_state"]  # a checkpoint saved before the field was added
     path = save_checkpoint(tmp_path / "old.pt", {"model": VPGO(CONFIGS["tiny"]).state_dict(), "model_config": config})
     check_same_config(path, config, asdict(CONFIGS["tiny"]))
-    assert model_from_checkpoint(path).cfg.action_offsets is False
-    with pytest.raises(CheckpointError, match="action_offsets: checkpoint False vs run True"):
-        check_same_config(path, config, asdict(replace(CONFIGS["tiny"], action_offsets=True)))
+    assert model_from_checkpoint(path).cfg.use_state is False
+    with pytest.raises(CheckpointError, match="use_state: checkpoint False vs run True"):
+        check_same_config(path, config, asdict(replace(CONFIGS["tiny"], use_state=True)))
 
 
-def test_fine_tuning_may_change_the_decoder_skips_but_not_the_architecture(tmp_path):
-    from vpgo.checkpoint import FINE_TUNABLE, check_same_config, save_checkpoint
-
-    config = asdict(CONFIGS["tiny"])
-    path = save_checkpoint(tmp_path / "w.pt", {"model": VPGO(CONFIGS["tiny"]).state_dict(), "model_config": config})
-    check_same_config(path, config, asdict(replace(CONFIGS["tiny"], skips="latest")), may_differ=FINE_TUNABLE)
-    with pytest.raises(CheckpointError, match="skips"):
-        check_same_config(path, config, asdict(replace(CONFIGS["tiny"], skips="latest")))
-    with pytest.raises(CheckpointError, match="width"):
-        check_same_config(path, config, asdict(replace(CONFIGS["tiny"], width=0.5)), may_differ=FINE_TUNABLE)
-
-
-def test_warp_moves_image_content_by_the_flow():
-    from vpgo.model import warp
-
-    image = torch.zeros(1, 3, 6, 8)
-    image[:, :, 2, 3] = 1.0
-    flow = torch.zeros(1, 2, 6, 8)
-    flow[:, 0], flow[:, 1] = -2.0, 1.0  # each pixel samples 2 to its left and 1 below: content moves right, up
-    moved = warp(image, flow)
-    assert moved[0, 0, 1, 5] == 1.0 and moved.sum() == 3.0
-    assert torch.equal(warp(image, torch.zeros_like(flow)), image)
-
-
-def test_transport_moves_the_anchor_by_the_summed_translations_where_it_is_carried():
-    from vpgo.model import Transport
-
-    transport = Transport(state_size=4, channels=2, anchor_channels=1, groups=1)
-    with torch.no_grad():
-        transport.sources[-1].bias.copy_(torch.tensor([0.0, 0.0, 50.0]))  # every pixel carried
-        gain = transport.translation.bias.view(2, 4)  # x and y per (dx, dy, dz, 1)
-        gain[:, 1] = torch.atanh(torch.tensor([-3.0, 1.0]) / 8.0)
-    anchor = torch.rand(1, 3, 6, 8)
-    generated = torch.rand(1, 3, 6, 8)
-    action = torch.tensor([[0.0, 1.0, 0.0, 0.5, -1.0]])  # a dy of 1 (scaled); yaw and gripper move nothing
-    frame, out = transport(torch.zeros(1, 4), action, torch.zeros(1, 2, 6, 8), generated, anchor,
-                           torch.zeros(1, 1, 6, 8), displacement=torch.tensor([[1.0, 0.0]]))
-    assert torch.allclose(out["displacement"], torch.tensor([[-2.0, 1.0]]), atol=1e-5)
-    assert torch.allclose(out["carried"], torch.ones(1, 6, 8))
-    # Content moves 2 to the right and 1 up (the border repeats).
-    assert torch.allclose(frame[0, :, 0, 2:], anchor[0, :, 1, :6], atol=1e-4)
-
-
-def test_rollouts_move_the_last_context_frame_not_their_own_predictions():
-    model = VPGO(replace(CONFIGS["tiny"], transport=True)).eval()
-    with torch.no_grad():
-        model.decoder.transport.sources[-1].bias.copy_(torch.tensor([0.0, 0.0, 50.0]))
-        model.decoder.transport.translation.bias.view(2, 4)[0, 3] = math.atanh(1.0 / 8.0)  # whatever the action
-    images, actions, _, _ = batch(1, 5)
-    frames = model.predict(images[:, :2], actions, temperature=0)[0, 0]
-    for k, frame in enumerate(frames, start=1):  # k pixels to the left of the last context frame, unblurred
-        assert torch.allclose(frame[..., : -k], images[0, 1, :, :, k:], atol=1e-4)
-
-
-# The simulator's front camera at 48x64: (fx, fy, cx, cy), position, rotation (row-major).
-FRONT_CAMERA = (89.57, 89.57, 32.0, 24.0, 0.98, 0.0, 0.56,
-                0.0, -0.721988, 0.691905, 1.0, 0.0, 0.0, 0.0, 0.691905, 0.721988)
-
-
-def test_project_is_the_simulators_camera_projection():
-    from sim.camera import CameraIntrinsics, project_points
-    from vpgo.model import project
-
-    points = torch.rand(2, 7, 3, dtype=torch.float64) * 0.3 + torch.tensor([0.5, -0.15, 0.05], dtype=torch.float64)
-    camera = CameraIntrinsics(*FRONT_CAMERA[:4], 48, 64)
-    expected = project_points(points.view(-1, 3).numpy(), camera, FRONT_CAMERA[4:7], FRONT_CAMERA[7:])
-    assert torch.allclose(project(points, FRONT_CAMERA).view(-1, 2), torch.from_numpy(expected))
-
-
-def test_a_held_transport_carries_along_the_gripper_commanded_path():
-    from vpgo.model import project
-
-    model = VPGO(replace(CONFIGS["tiny"], transport=True, gripper_camera=FRONT_CAMERA)).eval()
-    with torch.no_grad():
-        model.decoder.transport.held.bias.fill_(50.0)  # always held
-    images, actions, states, labels = batch(1, 6)
-    states[..., :3] = torch.tensor([0.55, 0.05, 0.25])  # over the box
-    actions = actions * model.action_scale  # within the environment's bounds
-    out = model(images, actions, states, context=2)
-    assert torch.allclose(out["held"], torch.ones(1, 5))
-    # Back to the anchor: the last context position, moved by the actions from it on.
-    path = torch.cat([states[:, 1:2, :3], states[:, 1:2, :3] + actions[:, 1:, :3].cumsum(1)], 1)
-    expected = -(project(path[:, 1:], FRONT_CAMERA) - project(path[:, :1], FRONT_CAMERA))
-    assert torch.allclose(out["displacement"][:, 1:], expected, atol=1e-4)
-    with pytest.raises(ValueError, match="context states"):
-        model.predict(images[:, :2], actions)
-    assert model.predict(images[:, :2], actions, states=states[:, :2]).shape == (1, 1, 4, 3, 48, 64)
-    with pytest.raises(ValueError, match="gripper_camera is 16 numbers"):
-        replace(CONFIGS["tiny"], gripper_camera=FRONT_CAMERA)  # without transport
-
-
-def test_the_segmentation_teaches_whether_the_gripper_holds_what_moves():
-    from vpgo.train import transport_terms
-
-    model = VPGO(replace(CONFIGS["tiny"], transport=True, gripper_camera=FRONT_CAMERA))
-    images, actions, states, labels = batch(2, 5)
-    states[..., :3] = torch.tensor([0.55, 0.05, 0.25])
-    actions = actions * model.action_scale
-    motion = model._gripper_motion(states, actions, 2)  # (B, 4, 2)
-    assert motion[:, 1:].norm(dim=2).min() > 0.5  # the gripper moves after the first context frame
-    flow = torch.full((2, 4, 2, 48, 64), float("nan"))
-    flow[:, :, :, 0:20, 0:20] = 0.0  # a still object
-    flow[0, :, :, 20:30, 30:40] = -motion[0, :, :, None, None]  # the first gripper carries one
-    flow[1, :, :, 20:30, 30:40] = motion[1, :, :, None, None]  # the second's moves against it
-    data = {"images": images, "actions": actions, "states": states, "labels": labels,
-            "object_flow": flow, "object_displacement": flow}
-    gate, seen = model.decoder.transport.held, []
-    hook = gate.register_forward_hook(lambda module, args, output: seen.append(args[0].detach()))
-    out = model(images, actions, states)
-    hook.remove()
-    assert transport_terms(out, data)["held_accuracy"] == 0.5  # none held at first
-    inputs = torch.stack(seen, 1)  # (B, T - 1, state): what the gate reads, trained alone on it
-    optimizer = torch.optim.Adam(gate.parameters(), lr=0.1)
-    for _ in range(300):
-        optimizer.zero_grad()
-        out["held"] = torch.sigmoid(gate(inputs))[..., 0]
-        transport_terms(out, data)["held_nll"].backward()
-        optimizer.step()
-    assert out["held"][0, 1:].min() > 0.9 and out["held"][1, 1:].max() < 0.1
-
-
-def test_transport_fine_tunes_from_weights_without_it(episode_dir, tmp_path, tiny_checkpoint):
-    from vpgo.checkpoint import load_checkpoint, load_fine_tuned
-    from vpgo.model import TRANSPORT_MASK_BIAS
-    from vpgo.train import train
-
-    plain = model_from_checkpoint(tiny_checkpoint).eval()
-    transport = VPGO(replace(plain.cfg, transport=True)).eval()
-    load_fine_tuned(tiny_checkpoint, transport, load_checkpoint(tiny_checkpoint)["model"])
-    images, actions, _, _ = batch(2, 6)
-    torch.manual_seed(0)
-    before = plain.predict(images[:, :2], actions, temperature=0)
-    torch.manual_seed(0)
-    after = transport.predict(images[:, :2], actions, temperature=0)
-    # At first only the biases blend in the fed-in frame (not moved): nearly the same predictions.
-    copied = 2 / (2 + math.exp(-TRANSPORT_MASK_BIAS))
-    assert 0 < (after - before).abs().max() <= copied + 1e-6
-    with pytest.raises(CheckpointError, match="missing"):
-        load_fine_tuned(tiny_checkpoint, transport, {k: v for k, v in plain.state_dict().items()
-                                                     if not k.startswith("encoder.")})
+def test_checkpoints_of_removed_experiments_load_only_with_them_off(tmp_path):
     from vpgo.checkpoint import save_checkpoint
 
-    cfg = run_config(episode_dir, tmp_path, steps=2, precision="bf16")
-    untrained = VPGO(cfg.model_config())  # the run's own config (its label vocabulary), without transport
-    init = save_checkpoint(tmp_path / "plain.pt", {"model": untrained.state_dict(),
-                                                   "model_config": asdict(untrained.cfg)})
-    train(replace(cfg, transport=True, init=str(init)))
-    trained = load_checkpoint(tmp_path / "final.pt")
-    assert trained["model_config"]["transport"] and trained["model"]["decoder.transport.sources.1.weight"].abs().sum() > 0
-
-
-def test_heads_added_by_fine_tuning_learn_at_their_own_rate(episode_dir, tmp_path):
-    from vpgo.train import parameter_groups
-
-    cfg = replace(run_config(episode_dir, tmp_path, steps=1), transport=True, head_lr_scale=10.0)
-    model = VPGO(cfg.model_config())
-    body, head = parameter_groups(model, cfg)
-    assert head["lr"] == 10 * cfg.lr and "lr" not in body
-    assert {id(p) for p in head["params"]} == {id(p) for p in model.decoder.transport.parameters()}
-    assert len(body["params"]) + len(head["params"]) == len(list(model.parameters()))
-    assert len(parameter_groups(VPGO(replace(cfg, transport=False).model_config()), cfg)) == 1
-    both = VPGO(replace(cfg, transport=False, skips="both").model_config())
-    mixes = {id(p) for p in both.decoder.latest.parameters()}
-    assert {id(p) for p in parameter_groups(both, cfg)[1]["params"]} == mixes
-    only = replace(cfg, transport_only=True)
-    assert [group["params"] for group in parameter_groups(model, only)] == [head["params"]]
-    # Trained so, the rest keeps its initial weights.
-    from vpgo.checkpoint import save_checkpoint
-
-    init = save_checkpoint(tmp_path / "init.pt", {"model": model.state_dict(), "model_config": asdict(model.cfg)})
-    train(replace(only, init=str(init), steps=2, out=str(tmp_path / "only")))
-    trained = load_checkpoint(tmp_path / "only" / "final.pt")["model"]
-    changed = {k for k, v in model.state_dict().items() if not torch.equal(v, trained[k])}
-    assert changed and all(k.startswith("decoder.transport.") for k in changed)
-
-
-def test_the_held_gate_is_weighted_as_the_blend_unless_given_its_own_weight(episode_dir, tmp_path):
-    from vpgo.train import loss_terms
-
-    cfg = replace(run_config(episode_dir, tmp_path, context=2, horizon=3), transport=True)
-    model = VPGO(replace(cfg.model_config(), gripper_camera=FRONT_CAMERA))
-    images, actions, states, labels = batch(2, 5)
-    states[..., :3] = torch.tensor([0.55, 0.05, 0.25])
-    flow = torch.full((2, 4, 2, 48, 64), float("nan"))
-    flow[:, :, :, 20:30, 30:40] = 1.0
-    data = {"images": images, "actions": actions * model.action_scale, "states": states, "labels": labels,
-            "object_flow": flow, "object_displacement": flow}
-
-    def loss(**weights) -> dict[str, torch.Tensor]:
-        torch.manual_seed(0)
-        return loss_terms(model, data, replace(cfg, flow_weight=1.0, **weights))
-
-    base, both, held_only = loss(), loss(carry_weight=0.5), loss(carry_weight=0.0, held_weight=0.5)
-    assert (both["loss"] - base["loss"]).item() == pytest.approx(0.5 * (both["carry_nll"] + both["held_nll"]).item(),
-                                                                 rel=1e-4)
-    assert held_only["held_nll"] > 0 and (held_only["loss"] - base["loss"]).item() == pytest.approx(
-        0.5 * held_only["held_nll"].item(), rel=1e-4)
-    with pytest.raises(ValueError, match="--held-weight .* add --gripper-path"):
-        train(replace(cfg, held_weight=0.5))
-
-
-def test_flow_and_carry_weights_teach_the_transport_the_carried_objects_motion(episode_dir, tmp_path):
-    from vpgo.train import loss_terms
-
-    cfg = replace(run_config(episode_dir, tmp_path, context=2, horizon=3), transport=True)
-    model = VPGO(cfg.model_config())
-    images, actions, states, labels = batch(2, 5)
-    actions = actions * model.action_scale  # within the environment's bounds, as collected
-    unseen = {"images": images, "actions": actions, "states": states, "labels": labels,
-              "object_flow": torch.full((2, 4, 2, 48, 64), float("nan"))}
-    unseen["object_displacement"] = unseen["object_flow"]
-    carried = {**unseen, "object_flow": unseen["object_flow"].clone()}
-    carried["object_flow"][:, :, :, 0:40, 0:30] = 0.0  # a still object, 12 times the carried one's pixels
-    carried["object_flow"][:, :, 0, 10:20, 30:40], carried["object_flow"][:, :, 1, 10:20, 30:40] = 2.0, -1.0
-    # Back to the anchor: a step within the context, then 2 and 3 steps.
-    carried["object_displacement"] = carried["object_flow"] * torch.tensor([1.0, 1.0, 2.0, 3.0])[:, None, None, None]
-    taught = replace(cfg, flow_weight=1.0, carry_weight=1.0)
-    terms = {}
-    for name, data, weights in (("plain", unseen, cfg), ("unseen", unseen, replace(cfg, flow_weight=1.0)),
-                                ("carried", carried, taught)):
-        torch.manual_seed(0)
-        terms[name] = loss_terms(model, data, weights)
-    assert torch.equal(terms["plain"]["loss"], terms["unseen"]["loss"])  # no object seen: no flow term
-    # The translation starts at zero: |2| + |-1| on the carried object; the still one does not count.
-    assert terms["carried"]["flow_px"].item() == pytest.approx(3.0)
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
-    for _ in range(40):
-        optimizer.zero_grad()
-        step = loss_terms(model, carried, taught)
-        (step["flow_px"] + step["carry_nll"]).backward()
-        optimizer.step()
-    after = loss_terms(model, carried, taught)
-    assert after["flow_px"] < 0.5 and after["carried_weight"] > 3 * terms["carried"]["carried_weight"]
-    # Where objects are seen and none moves, the translation is taught zero: the learned (2, -1) is its error.
-    still = {**carried, "object_flow": carried["object_flow"].clamp(max=0.0) * 0}
-    torch.manual_seed(0)
-    assert loss_terms(model, still, taught)["flow_px"].item() == pytest.approx(3.0, abs=0.5)
-    # Training reads the flow from the episodes' segmentation; without transport there is no flow to teach.
-    metrics = train(replace(taught, steps=2, batch_size=1, windows="action", horizon=20))
-    assert math.isfinite(metrics["flow_px"]) and math.isfinite(metrics["carry_nll"])
-    with pytest.raises(ValueError, match="--carry-weight.* add --transport"):
-        train(replace(cfg, transport=False, carry_weight=1.0))
-    # With the gripper's path, the run's model carries the episodes' camera.
-    train(replace(taught, steps=1, batch_size=1, windows="action", horizon=20, gripper_path=True))
-    camera = load_checkpoint(tmp_path / "final.pt")["model_config"]["gripper_camera"]
-    assert len(camera) == 16 and tuple(camera[2:4]) == (32.0, 24.0)
+    weights = VPGO(CONFIGS["tiny"]).state_dict()
+    off = {**asdict(CONFIGS["tiny"]), "use_labels": False, "n_labels": 11, "skips": "last_context"}
+    assert model_from_checkpoint(save_checkpoint(tmp_path / "off.pt", {"model": weights, "model_config": off})).cfg \
+        == CONFIGS["tiny"]
+    on = save_checkpoint(tmp_path / "on.pt", {"model": weights, "model_config": {**off, "skips": "latest"}})
+    with pytest.raises(CheckpointError, match="on.pt: made with skips='latest'.*experiments-2026-12"):
+        model_from_checkpoint(on)
 
 
 def test_two_process_gloo_ddp(episode_dir, tmp_path):
@@ -515,15 +293,37 @@ def test_sigterm_saves_a_checkpoint_that_resumes(episode_dir, tmp_path):
 
 
 def test_bf16_autocast_trains_on_cpu(episode_dir, tmp_path):
-    metrics = train(run_config(episode_dir, tmp_path / "bf16", steps=2, precision="bf16"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # emulated on CPUs without native bf16: slow, still correct
+        metrics = train(run_config(episode_dir, tmp_path / "bf16", steps=2, precision="bf16"))
     assert metrics["step"] == 2 and math.isfinite(metrics["loss"]) and metrics["loss"] > 0
+    recorded = json.loads((tmp_path / "bf16" / "config.json").read_text())["precision_resolved"]
+    assert recorded == {"name": "bf16", "reason": "requested"}
+
+
+def test_training_writes_tensorboard_events_with_the_loss(episode_dir, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from collect.dataset import split_of
+
+    data = tmp_path / "data"
+    shutil.copytree(episode_dir, data)
+    val_name = next(f"episode_{i:06d}.hdf5" for i in range(100, 1000) if split_of(f"episode_{i:06d}.hdf5") == "val")
+    shutil.copy(next(episode_dir.glob("*.hdf5")), data / val_name)  # so that validation runs
+    train(run_config(data, tmp_path / "run", steps=3, val_every=3, val_windows=2, val_samples=2))
+    events = EventAccumulator(str(tmp_path / "run"), size_guidance={"images": 0}).Reload()
+    losses_logged = [(e.step, e.value) for e in events.Scalars("train/loss")]
+    assert [step for step, _ in losses_logged] == [1, 2, 3]
+    assert [value for _, value in losses_logged] == pytest.approx(losses(tmp_path / "run"))
+    assert "validation/val_psnr_model" in events.Tags()["scalars"]
+    assert events.Images("validation/truth_over_prediction")[0].height == 2 * 48
 
 
 def test_scheduled_sampling_feeds_back_the_models_own_frames():
     model = VPGO(CONFIGS["tiny"])
     calls = []
     model.encoder.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
-    images, actions, _, _ = batch(2, 6)
+    images, actions, _ = batch(2, 6)
     torch.manual_seed(0)
     forced = model(images, actions)["frames"]
     assert calls == [12]  # teacher forcing: the true frames, encoded once
@@ -534,49 +334,13 @@ def test_scheduled_sampling_feeds_back_the_models_own_frames():
     assert torch.allclose(forced[:, :2], fed_back[:, :2]) and not torch.allclose(forced[:, 2:], fed_back[:, 2:])
 
 
-def test_skips_from_the_latest_frame_change_rollouts_after_the_first_frame():
-    torch.manual_seed(0)
-    last_context = VPGO(CONFIGS["tiny"]).eval()
-    latest = VPGO(replace(CONFIGS["tiny"], skips="latest")).eval()
-    latest.load_state_dict(last_context.state_dict())
-    images, actions, _, _ = batch(2, 5)
-    outputs = []
-    for model in (last_context, latest):
-        torch.manual_seed(1)
-        outputs.append(model.predict(images[:, :2], actions, 1))
-    assert torch.equal(outputs[0][:, :, 0], outputs[1][:, :, 0])
-    assert not torch.allclose(outputs[0][:, :, 1:], outputs[1][:, :, 1:])
-    with pytest.raises(ValueError, match="skips"):
-        VPGOConfig(skips="first")
-
-
-def test_both_skips_start_as_the_last_context_model_they_fine_tune_then_learn_a_mix():
-    from vpgo.checkpoint import load_fine_tuned
-
-    torch.manual_seed(0)
-    last_context = VPGO(CONFIGS["tiny"]).eval()
-    both = VPGO(replace(CONFIGS["tiny"], skips="both")).eval()
-    load_fine_tuned("w.pt", both, last_context.state_dict())  # the latest frame's mix is new: zero
-    images, actions, _, _ = batch(2, 5)
-
-    def rollout(model):
-        torch.manual_seed(1)
-        return model.predict(images[:, :2], actions, 1)
-
-    assert torch.equal(rollout(last_context), rollout(both))
-    with torch.no_grad():
-        for mix in both.decoder.latest:
-            mix.weight.normal_(std=0.1)
-    assert not torch.allclose(rollout(last_context), rollout(both), atol=1e-3)
-
-
 def test_change_weighted_loss_weighs_only_changed_pixels(episode_dir, tmp_path):
     from vpgo.train import loss_terms, trained_length
 
     model = VPGO(CONFIGS["tiny"])
-    images, actions, states, labels = batch(2, 5)
+    images, actions, states = batch(2, 5)
     cfg = run_config(episode_dir, tmp_path, context=2, horizon=3)
-    moving = {"images": images, "actions": actions, "states": states, "labels": labels}
+    moving = {"images": images, "actions": actions, "states": states}
     still = {**moving, "images": images[:, 1:2].expand_as(images).clone()}  # nothing changes after x_1
     for data, differs in ((moving, True), (still, False)):
         terms = []
@@ -587,33 +351,6 @@ def test_change_weighted_loss_weighs_only_changed_pixels(episode_dir, tmp_path):
         assert bool(terms[0]["loss"] != terms[1]["loss"]) == differs
     curriculum = replace(cfg, horizon=30, curriculum=100)
     assert [trained_length(curriculum, s) for s in (0, 50, 100, 500)] == [12, 22, 32, 32]
-
-
-def test_object_and_arrived_weighted_losses_weigh_only_their_pixels(episode_dir, tmp_path):
-    from vpgo.train import loss_terms, train
-
-    model = VPGO(CONFIGS["tiny"])
-    images, actions, states, labels = batch(2, 5)
-    cfg = run_config(episode_dir, tmp_path, context=2, horizon=3)
-    nothing = {"images": images, "actions": actions, "states": states, "labels": labels,
-               "object_mask": torch.zeros(2, 5, 48, 64, dtype=torch.bool),
-               "arrived_mask": torch.zeros(2, 5, 48, 64, dtype=torch.bool)}
-    carried = {**nothing, **{key: nothing[key].clone() for key in ("object_mask", "arrived_mask")}}
-    carried["object_mask"][:, 2:, 10:20, 30:40] = True
-    carried["arrived_mask"][:, 2:, 15:20, 30:40] = True
-    terms = []
-    for weights in ("object_weight", "arrived_weight"):
-        for data, weight in ((nothing, 0.0), (nothing, 10.0), (carried, 10.0)):
-            torch.manual_seed(0)
-            terms.append(loss_terms(model, data, replace(cfg, **{weights: weight})))
-    for plain, nothing_moved, moved in (terms[:3], terms[3:]):
-        assert torch.equal(plain["loss"], nothing_moved["loss"])  # no moving object: the plain L1
-        assert moved["loss"] != plain["loss"] and torch.equal(moved["l1"], plain["l1"])
-    assert terms[2]["loss"] != terms[5]["loss"]  # each reads its own mask
-    # Training reads the masks from the episodes' segmentation.
-    metrics = train(replace(cfg, object_weight=10.0, arrived_weight=10.0, steps=2, batch_size=1, windows="action",
-                            horizon=20))
-    assert math.isfinite(metrics["loss"])
 
 
 def test_action_windows_start_two_frames_before_each_semantic_action(tmp_path):
@@ -641,13 +378,13 @@ def test_kl_stays_informative_after_a_tiny_run(episode_dir, tmp_path):
     from vpgo.train import validate
 
     train(run_config(episode_dir, tmp_path / "run", steps=12, batch_size=2, free_bits=2.0, windows="action",
-                     horizon=10, own_frames=0.5, change_weight=4.0, skips="latest"))
+                     horizon=10, own_frames=0.5, change_weight=4.0))
     lines = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert all(line["kl"] > 0 for line in lines)
     assert lines[-1]["kl_nats_per_frame"] > 0.1, lines[-1]  # not collapsed onto the prior (~0.01)
     model = model_from_checkpoint(tmp_path / "run" / "final.pt")
-    assert model.cfg.skips == "latest"
     windows = EpisodeDataset([episode_dir], "all", 2, 10, object_masks=True, starts="action")
-    scores = validate(model, DataLoader(windows, batch_size=2), 2, torch.device("cpu"), 2, samples=3)
+    scores, picture = validate(model, DataLoader(windows, batch_size=2), 2, torch.device("cpu"), 2, samples=3)
+    assert picture.shape == (3, 2 * 48, 8 * 64)
     assert scores["val_psnr_best_minus_average"] > 0  # samples differ
     assert {"val_psnr_object_model", "val_psnr_object_copy_last_frame", "val_psnr_object_shuffled_actions"} <= set(scores)

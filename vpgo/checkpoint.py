@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import asdict, fields
 from pathlib import Path
 
 import torch
@@ -49,41 +49,40 @@ def resolve_checkpoint(path: str | Path | None) -> Path:
     return DEFAULT_CHECKPOINT
 
 
+# Config fields of experiments removed from the code (tag experiments-2026-12,
+# docs/negative-results.md), with the value that meant "off": a checkpoint that has them off
+# loads, one that used them is refused.
+RETIRED = {"use_labels": False, "action_offsets": False, "skips": "last_context", "transport": False,
+           "gripper_camera": (), "n_labels": None, "label_channels": None}
+
+
+def model_config(saved: dict, source: str | Path) -> VPGOConfig:
+    """The :class:`VPGOConfig` a checkpoint's ``model_config`` describes (lists as tuples)."""
+    saved = {key: tuple(value) if isinstance(value, list) else value for key, value in saved.items()}
+    used = [f"{key}={saved[key]!r}" for key, off in RETIRED.items() if key in saved and off is not None
+            and saved[key] != off]
+    if used:
+        raise CheckpointError(f"{source}: made with {', '.join(used)}, an experiment this version removed; "
+                              "load it with the code at git tag experiments-2026-12")
+    known = {f.name for f in fields(VPGOConfig)}
+    return VPGOConfig(**{key: value for key, value in saved.items() if key in known})
+
+
 def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> VPGO:
     """The model a checkpoint describes, with its weights."""
     payload = load_checkpoint(path, map_location)
-    config = payload["model_config"]
-    config = VPGOConfig(**{**config, **{key: tuple(value) for key, value in config.items() if isinstance(value, list)}})
-    model = VPGO(config)
+    model = VPGO(model_config(payload["model_config"], path))
     model.load_state_dict(payload["model"])
     return model
 
 
-# Config fields that fine-tuning may change: what the weights are applied to (decoder skips
-# from the last context frame or the latest one), or a head added that starts neutral (both
-# skips' mix of the latest, transport and its gripper path).
-FINE_TUNABLE = ("skips", "transport", "gripper_camera")
-# Weights a fine-tuned model may have that its initial checkpoint lacks: they keep their initialisation.
-ADDED_BY_FINE_TUNING = ("decoder.transport.", "decoder.latest.")
-
-
-def load_fine_tuned(path: str | Path, model: VPGO, weights: dict) -> None:
-    """``weights`` (from ``path``) into ``model``; only the heads of ``ADDED_BY_FINE_TUNING`` may be missing."""
-    missing, unexpected = model.load_state_dict(weights, strict=False)
-    missing = [k for k in missing if not k.startswith(ADDED_BY_FINE_TUNING)]
-    if missing or unexpected:
-        raise CheckpointError(f"{path}: weights do not fit the model (missing {missing}, unexpected {unexpected})")
-
-
-def check_same_config(path: str | Path, saved: dict, expected: dict, may_differ: tuple[str, ...] = ()) -> None:
-    """Refuse weights made for another architecture, naming the fields that differ (other than
-    ``may_differ``). A field the checkpoint lacks (added to VPGOConfig since) counts as its
-    default: the old behaviour."""
-    saved = {**{f.name: f.default for f in fields(VPGOConfig)}, **saved}
-    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
+def check_same_config(path: str | Path, saved: dict, expected: dict) -> None:
+    """Refuse weights made for another architecture, naming the fields that differ. A field the
+    checkpoint lacks (added to VPGOConfig since) counts as its default: the old behaviour."""
+    saved = asdict(model_config(saved, path))
     expected = {k: tuple(v) if isinstance(v, list) else v for k, v in expected.items()}
     differ = [f"{k}: checkpoint {saved.get(k)!r} vs run {expected.get(k)!r}"
-              for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k) and k not in may_differ]
+              for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k)]
     if differ:
         raise CheckpointError(f"{path}: made for another model config ({'; '.join(differ)})")
 

@@ -20,9 +20,8 @@ moves are left out of that metric (its n says how many count).
 
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,11 +32,11 @@ from collect.dataset import EpisodeDataset
 from collect.lerobot import LeRobotKeys
 from collect.episode import ELEMENT_VOCABULARY
 from collect.files import recorded_path
-from vpgo.checkpoint import load_checkpoint, model_from_checkpoint
-from vpgo.device import resolve_device
+from vpgo.checkpoint import load_checkpoint, model_from_checkpoint, resolve_checkpoint
+from vpgo.device import resolve_device, resolve_precision
 from vpgo.metrics import (LPIPS, MIN_FRAMES, RESIZE_METHOD, MetricUnavailable, frechet_distance, i3d_features,
                           load_i3d, masked_psnr, psnr, ssim)
-from vpgo.model import VPGO
+from vpgo.model import CONTEXT_FRAMES, VPGO
 
 FRAME_METRICS = ("psnr", "ssim", "lpips", "object_psnr")
 ALL_METRICS = (*FRAME_METRICS, "fvd")
@@ -47,19 +46,24 @@ PHASES = {"approaching": ("approach",), "grasping": ("grasp",), "moving": ("lift
 VARIANTS = ("model", "shuffled_actions", "copy_last_frame")
 
 
+PAPER_HORIZON = 10  # the paper's protocol: 2 context frames, 10 predicted
+
+
 @dataclass(frozen=True)
 class EvalConfig:
-    checkpoint: str
     data: tuple[str, ...]
     out: str
+    checkpoint: str | None = None  # None: the shipped model
     split: str = "test"
     samples: int = 100
     sequences: int = 256
     batch_size: int = 4  # sequences per model call; each call runs batch_size x samples rollouts
     device: str = "auto"
-    context: int = 2
-    horizon: int = 10
-    metrics: tuple[str, ...] = ALL_METRICS
+    precision: str = "auto"  # of the model's predictions (vpgo.device.resolve_precision)
+    context: int | None = None  # None: the checkpoint's training context
+    horizon: int | None = None  # None: PAPER_HORIZON, or with windows "action" the checkpoint's training horizon
+    windows: str = "any"  # any | action (collect.dataset.EpisodeDataset's starts)
+    metrics: tuple[str, ...] = ALL_METRICS  # a name may also be a comma-separated list of names
     seed: int = 0
     lpips_backbone: str | None = None
     lpips_net: str = "alex"
@@ -69,6 +73,23 @@ class EvalConfig:
     grid_sequences: int = 4
     progress: bool = True
     lerobot: LeRobotKeys = LeRobotKeys()  # which features of LeRobotDataset folders in data
+
+    def __post_init__(self):
+        names = tuple(name.strip() for item in self.metrics for name in item.split(",") if name.strip())
+        unknown = set(names) - set(ALL_METRICS)
+        if unknown:
+            raise ValueError(f"--metrics: unknown {sorted(unknown)}; choose from {','.join(ALL_METRICS)}")
+        object.__setattr__(self, "metrics", names)
+        if min(self.samples, self.sequences, self.batch_size, self.context or 1, self.horizon or 1) < 1:
+            raise ValueError("--samples, --sequences, --batch-size, --context and --horizon must be at least 1")
+
+    def resolved(self, train_config: dict) -> EvalConfig:
+        """This config with the checkpoint path, context and horizon filled in, from the
+        checkpoint's ``train_config`` where they are None."""
+        horizon = self.horizon or (train_config.get("horizon", PAPER_HORIZON) if self.windows == "action"
+                                   else PAPER_HORIZON)
+        return replace(self, checkpoint=str(resolve_checkpoint(self.checkpoint)), horizon=horizon,
+                       context=self.context or train_config.get("context", CONTEXT_FRAMES))
 
 
 def select_sequences(n_windows: int, wanted: int, seed: int) -> np.ndarray:
@@ -146,9 +167,6 @@ class _Metrics:
     """The frame metrics and FVD network that are available, and why the others are not."""
 
     def __init__(self, cfg: EvalConfig, device: torch.device):
-        unknown = set(cfg.metrics) - set(ALL_METRICS)
-        if unknown:
-            raise ValueError(f"--metrics: unknown {sorted(unknown)}; choose from {','.join(ALL_METRICS)}")
         self.names = [m for m in ALL_METRICS if m in cfg.metrics]
         self.unavailable: dict[str, str] = {}
         self.lpips = self.i3d = None
@@ -183,12 +201,14 @@ def evaluate(cfg: EvalConfig) -> dict:
     """Run the protocol; writes ``metrics.json``, ``report.md`` and pictures to ``cfg.out``."""
     from vpgo.report import write_report
 
+    payload = load_checkpoint(resolve_checkpoint(cfg.checkpoint))
+    cfg = cfg.resolved(payload.get("train_config", {}))
     device = resolve_device(cfg.device)
-    payload = load_checkpoint(cfg.checkpoint)
+    precision = resolve_precision(cfg.precision, device)
     model: VPGO = model_from_checkpoint(cfg.checkpoint).to(device).eval()
     image_size = model.cfg.image_size
     dataset = EpisodeDataset(list(cfg.data), cfg.split, cfg.context, cfg.horizon, image_size,
-                             object_masks="object_psnr" in cfg.metrics, lerobot=cfg.lerobot)
+                             object_masks="object_psnr" in cfg.metrics, starts=cfg.windows, lerobot=cfg.lerobot)
     if not len(dataset):
         raise ValueError(f"--data {' '.join(cfg.data)} --split {cfg.split}: no windows of "
                          f"{cfg.context + cfg.horizon} frames")
@@ -220,10 +240,11 @@ def evaluate(cfg: EvalConfig) -> dict:
         states, labels = stack("states", batch)[:, : cfg.context], stack("labels", batch)
         object_mask = stack("object_mask", batch)[:, cfg.context:] if "object_psnr" in metrics.frame else None
         torch.manual_seed(cfg.seed * 1_000_003 + start)
-        generated = {
-            "model": model.predict(context, stack("actions", batch), cfg.samples, states, labels),
-            "shuffled_actions": model.predict(context, stack("actions", others), cfg.samples, states, labels),
-            "copy_last_frame": context[:, -1:, None].expand(-1, 1, cfg.horizon, -1, -1, -1)}
+        with torch.autocast(device.type, dtype=precision.dtype, enabled=precision.dtype is not None):
+            generated = {"model": model.predict(context, stack("actions", batch), cfg.samples, states),
+                         "shuffled_actions": model.predict(context, stack("actions", others), cfg.samples, states)}
+        generated = {name: frames.float() for name, frames in generated.items()}
+        generated["copy_last_frame"] = context[:, -1:, None].expand(-1, 1, cfg.horizon, -1, -1, -1)
         for variant, frames in generated.items():
             for name, value in metrics.per_frame(frames, future, object_mask).items():
                 scores[variant][name].append(value)
@@ -256,7 +277,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         "trained_steps": payload.get("step"), "data": list(cfg.data), "split": cfg.split,
         "sequences": len(items), "windows_available": len(dataset),
         "episodes": len({dataset.windows[int(i)][0] for i in chosen}), "samples": cfg.samples,
-        "context": cfg.context, "horizon": cfg.horizon, "seed": cfg.seed, "device": str(device),
+        "context": cfg.context, "horizon": cfg.horizon, "windows": cfg.windows, "seed": cfg.seed,
+        "device": str(device), "precision": {"name": precision.name, "reason": precision.reason},
         "psnr": "per frame, data range 1.0, MSE + 1e-10 (identical frames: 100 dB)",
         "ssim": "per frame, 11x11 Gaussian window sigma 1.5, K1 0.01, K2 0.03, data range 1.0, valid region",
         "lpips": metrics.lpips.describe() if metrics.lpips is not None else None,

@@ -6,12 +6,11 @@ from scripts.experiments.common import data, evaluate, parser, train, write
 from vpgo.report import cell
 
 HORIZON = 43  # frames of the shortest grasp-and-move after its 2 context frames
-PAPER = {"skips": "last_context", "change-weight": "0", "free-bits": "0", "own-frames": "0"}
-RECIPE = {**PAPER, "skips": "latest", "change-weight": "4", "free-bits": "1"}
+PAPER = {"change-weight": "0", "free-bits": "0", "own-frames": "0"}
+RECIPE = {**PAPER, "change-weight": "4", "free-bits": "1"}
 VARIANTS = {
     "paper's training": PAPER,
-    "recipe (skips from the latest frame, change-weighted L1, 1 free nat)": RECIPE,
-    "recipe, skips from the last context frame": {**RECIPE, "skips": "last_context"},
+    "recipe (change-weighted L1, 1 free nat)": RECIPE,
     "recipe, plain L1": {**RECIPE, "change-weight": "0"},
     "recipe, no free bits": {**RECIPE, "free-bits": "0"},
     "recipe, scheduled sampling 0.5": {**RECIPE, "own-frames": "0.5"},
@@ -19,7 +18,7 @@ VARIANTS = {
 
 
 def flags(options: dict[str, str], steps: int | None) -> list[str]:
-    whole = ["--windows", "action", "--horizon", str(HORIZON), "--precision", "bf16"]
+    whole = ["--windows", "action", "--horizon", str(HORIZON), "--precision", "auto"]
     if steps:
         whole += ["--curriculum", str(steps // 2), "--own-frames-ramp", str(steps // 2)]
     return whole + [item for name, value in options.items() for item in (f"--{name}", value)]
