@@ -26,6 +26,29 @@ def test_best_of_n_is_chosen_by_time_average_per_metric():
     assert lower["best"]["se"] == pytest.approx(np.std([0, 1], ddof=1) / np.sqrt(2))
 
 
+def test_arrived_and_left_psnr_score_where_the_object_is_now_and_where_it_was():
+    import torch
+
+    from vpgo.evaluate import EvalConfig, _Metrics
+
+    truth = torch.zeros(1, 1, 3, 8, 8)
+    truth[..., 4:6, 4:6] = 1.0  # the object arrived here; it left (2:4, 2:4), now background
+    erased_not_drawn = torch.zeros(1, 1, 1, 3, 8, 8)  # one sequence, one sample, one frame
+    arrived = torch.zeros(1, 1, 8, 8, dtype=torch.bool)
+    arrived[..., 4:6, 4:6] = True
+    left = torch.zeros_like(arrived)
+    left[..., 2:4, 2:4] = True
+    metrics = _Metrics(EvalConfig(data=(), out="", metrics=("object_psnr", "arrived_psnr", "left_psnr")), "cpu")
+    scores = metrics.per_frame(erased_not_drawn, truth, {"object_psnr": arrived | left, "arrived_psnr": arrived,
+                                                        "left_psnr": left})
+    assert scores["left_psnr"].item() == pytest.approx(100.0)  # erased: exactly right where it left
+    assert scores["arrived_psnr"].item() == pytest.approx(0.0, abs=1e-6)  # drawn nowhere: all wrong where it is
+    assert scores["object_psnr"].item() == pytest.approx(10 * np.log10(2), abs=1e-4)  # half the union wrong
+    assert EvalConfig(data=(), out="", metrics=("psnr,left_psnr", "ssim")).metrics == ("psnr", "left_psnr", "ssim")
+    with pytest.raises(ValueError, match="unknown"):
+        EvalConfig(data=(), out="", metrics=("psnr,color",))
+
+
 def test_phases_average_the_frames_each_element_produced():
     names = ["approach", "approach", "grasp", "lift"]
     labels = np.array([[ELEMENT_VOCABULARY.index(n) for n in names], [ELEMENT_VOCABULARY.index("move")] * 4])

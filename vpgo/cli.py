@@ -78,6 +78,8 @@ TRAIN_HELP = {
     "precision": "auto: bf16 where the hardware computes in it (CUDA, AMX or AVX512-BF16 CPUs), else fp32",
     "workers": "DataLoader worker processes",
     "use_state": "robot state as input (ablation A3)",
+    "carry": "the carry path: the last context frame's features moved along the gripper's commanded path "
+             "through the episodes' camera (docs/model.md)",
     "val_windows": "validation windows per evaluation",
     "val_samples": "prior samples per validation window (logs best minus average)",
     "cache": "keep decoded episodes in memory",

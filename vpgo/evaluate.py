@@ -14,8 +14,11 @@ and the model given another sequence's actions.
 Object PSNR says whether the model foresees what the arm does to the heap: PSNR
 inside the mask of the objects that move in the window (where each truly is in a
 frame, together with where it was at the last context frame), from the episodes'
-segmentation. Frames with an empty mask get no score; sequences in which nothing
-moves are left out of that metric (its n says how many count).
+segmentation. It splits in two: ``arrived_psnr``, where the moved objects are now (a
+model that does not draw a carried object where it is put scores low there), and
+``left_psnr``, where they were at the last context frame and are no longer (a model
+that does not erase it scores low there). Frames with an empty mask get no score;
+sequences in which nothing moves are left out of those metrics (their n says how many count).
 """
 
 from __future__ import annotations
@@ -38,9 +41,10 @@ from vpgo.metrics import (LPIPS, MIN_FRAMES, RESIZE_METHOD, MetricUnavailable, f
                           load_i3d, masked_psnr, psnr, ssim)
 from vpgo.model import CONTEXT_FRAMES, VPGO
 
-FRAME_METRICS = ("psnr", "ssim", "lpips", "object_psnr")
+OBJECT_METRICS = ("object_psnr", "arrived_psnr", "left_psnr")  # each inside its mask of the moved objects
+FRAME_METRICS = ("psnr", "ssim", "lpips", *OBJECT_METRICS)
 ALL_METRICS = (*FRAME_METRICS, "fvd")
-HIGHER_IS_BETTER = {"psnr": True, "ssim": True, "lpips": False, "object_psnr": True, "fvd": False}
+HIGHER_IS_BETTER = {**{m: True for m in FRAME_METRICS}, "lpips": False, "fvd": False}
 # The paper's Table A4/5 stages, from the element that produced each predicted frame.
 PHASES = {"approaching": ("approach",), "grasping": ("grasp",), "moving": ("lift", "move", "lower", "drop", "hold")}
 VARIANTS = ("model", "shuffled_actions", "copy_last_frame")
@@ -188,12 +192,15 @@ class _Metrics:
         self.frame = [m for m in FRAME_METRICS if m in self.names and m not in self.unavailable]
 
     def per_frame(self, prediction: torch.Tensor, target: torch.Tensor,
-                  object_mask: torch.Tensor | None) -> dict[str, np.ndarray]:
-        """prediction (B, N, H, 3, h, w), target (B, H, 3, h, w), object_mask (B, H, h, w)
-        -> {metric: (B, N, H)}."""
+                  masks: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
+        """prediction (B, N, H, 3, h, w), target (B, H, 3, h, w), ``masks`` of the object metrics
+        (each (B, H, h, w)) -> {metric: (B, N, H)}."""
         target = target[:, None].expand_as(prediction)
-        functions = {"psnr": psnr, "ssim": ssim, "lpips": self.lpips,
-                     "object_psnr": lambda p, t: masked_psnr(p, t, object_mask[:, None].expand(*p.shape[:3], *p.shape[4:]))}
+
+        def inside(name: str):
+            return lambda p, t: masked_psnr(p, t, masks[name][:, None].expand(*p.shape[:3], *p.shape[4:]))
+
+        functions = {"psnr": psnr, "ssim": ssim, "lpips": self.lpips, **{m: inside(m) for m in OBJECT_METRICS}}
         return {m: functions[m](prediction, target).cpu().numpy() for m in self.frame}
 
 
@@ -207,8 +214,9 @@ def evaluate(cfg: EvalConfig) -> dict:
     precision = resolve_precision(cfg.precision, device)
     model: VPGO = model_from_checkpoint(cfg.checkpoint).to(device).eval()
     image_size = model.cfg.image_size
+    objects = [m for m in OBJECT_METRICS if m in cfg.metrics]
     dataset = EpisodeDataset(list(cfg.data), cfg.split, cfg.context, cfg.horizon, image_size,
-                             object_masks="object_psnr" in cfg.metrics, starts=cfg.windows, lerobot=cfg.lerobot)
+                             object_masks=bool(objects), starts=cfg.windows, lerobot=cfg.lerobot)
     if not len(dataset):
         raise ValueError(f"--data {' '.join(cfg.data)} --split {cfg.split}: no windows of "
                          f"{cfg.context + cfg.horizon} frames")
@@ -217,10 +225,12 @@ def evaluate(cfg: EvalConfig) -> dict:
     items = [dataset[int(i)] for i in chosen]
     episodes = [dataset.episodes[dataset.windows[int(i)][0]] for i in chosen]
     labelled = all(e.labelled for e in episodes)
-    if "object_psnr" in metrics.frame and not all(e.segmented for e in episodes):
-        metrics.frame.remove("object_psnr")
-        metrics.unavailable["object_psnr"] = ("object PSNR unavailable: some test files have no env/cam0_segmentation "
-                                              "(RoboNet's, or collected before it was recorded)")
+    if objects and not all(e.segmented for e in episodes):
+        for name in objects:
+            metrics.frame.remove(name)
+            metrics.unavailable[name] = (f"{name} unavailable: some test files have no env/cam0_segmentation "
+                                         "(RoboNet's, or collected before it was recorded)")
+        objects = []
     fvd_k = min(cfg.samples, cfg.fvd_samples or cfg.samples)
     # Picture rows spread over the selection (neighbouring windows look alike).
     pictured = set(np.linspace(0, len(items) - 1, cfg.grid_sequences).round().astype(int).tolist()) \
@@ -238,7 +248,10 @@ def evaluate(cfg: EvalConfig) -> dict:
         context, future = images[:, : cfg.context], images[:, cfg.context:]
         stack = lambda key, src: torch.stack([b[key] for b in src]).to(device)  # noqa: E731
         states, labels = stack("states", batch)[:, : cfg.context], stack("labels", batch)
-        object_mask = stack("object_mask", batch)[:, cfg.context:] if "object_psnr" in metrics.frame else None
+        masks = {}
+        if objects:
+            union, arrived = stack("object_mask", batch)[:, cfg.context:], stack("arrived_mask", batch)[:, cfg.context:]
+            masks = {"object_psnr": union, "arrived_psnr": arrived, "left_psnr": union & ~arrived}
         torch.manual_seed(cfg.seed * 1_000_003 + start)
         with torch.autocast(device.type, dtype=precision.dtype, enabled=precision.dtype is not None):
             generated = {"model": model.predict(context, stack("actions", batch), cfg.samples, states),
@@ -246,7 +259,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         generated = {name: frames.float() for name, frames in generated.items()}
         generated["copy_last_frame"] = context[:, -1:, None].expand(-1, 1, cfg.horizon, -1, -1, -1)
         for variant, frames in generated.items():
-            for name, value in metrics.per_frame(frames, future, object_mask).items():
+            for name, value in metrics.per_frame(frames, future, masks).items():
                 scores[variant][name].append(value)
         if metrics.i3d is not None:
             features["real"].append(i3d_features(metrics.i3d, images))
@@ -258,7 +271,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         for j in range(len(batch)):
             if start + j in pictured:
                 grid.append({"index": start + j, "truth": images[j].cpu(), "samples": generated["model"][j].cpu(),
-                             "object_mask": None if object_mask is None else batch[j]["object_mask"]})
+                             "object_mask": batch[j]["object_mask"] if objects else None})
         bar.update(len(batch))
     bar.close()
     seconds = time.perf_counter() - started

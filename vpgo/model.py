@@ -4,7 +4,11 @@ Frames (3, 48, 64) in [0, 1] are encoded by VGG-style conv3x3 blocks to a 3x4 fe
 map. At each step t the predictor ConvLSTM sees the encoding of x_{t-1}, the action
 a_{t-1} (one dense layer reshaped to 3x4), the latent z_t and optionally the robot
 state, and the decoder (mirroring the encoder, with skip connections from the last
-context frame) outputs x_t through a sigmoid.
+context frame) outputs x_t through a sigmoid. With a ``camera`` (the training data's, at the image
+size), the decoder also gets the last context frame's skip features moved along the gripper's
+commanded path (:mod:`vpgo.carry`) and windowed around where a held object now is, through
+zero-started convolutions and a gate read from the predictor's state (is anything held?), so
+that what the gripper carries can be drawn where it goes.
 
 z_t is spatial: (z_channels, 3, 4). The posterior q(z_t | x_{0:t}) is a ConvLSTM over
 the encodings of x_t and a_{t-1}; the learned prior p(z_t | x_{0:t-1}) a ConvLSTM
@@ -19,6 +23,8 @@ from dataclasses import asdict, dataclass
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from vpgo.carry import carry_path, shift, window
 
 # Convolutions per VGG block (channels 64, 128, 256, 512 at width 1) up to the named layer.
 ENCODERS = {
@@ -47,10 +53,16 @@ class VPGOConfig:
     state_dim: int = 5
     image_size: tuple[int, int] = (48, 64)
     groups: int = 8  # GroupNorm groups (no BatchNorm: nothing changes between train and eval)
+    # The fixed camera of the training data (vpgo.carry.camera_numbers: 16 numbers, pixels at
+    # image_size, metres, world frame); empty: no carry path.
+    camera: tuple[float, ...] = ()
+    carry_radius: float = 3.0  # pixels at image_size: the window's standard deviation around the carry point
 
     def __post_init__(self):
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {sorted(ENCODERS)}, got {self.encoder!r}")
+        if len(self.camera) not in (0, 16):
+            raise ValueError(f"camera is 16 numbers (fx, fy, cx, cy, position, rotation), got {len(self.camera)}")
 
     @property
     def latent_size(self) -> tuple[int, int]:
@@ -105,7 +117,10 @@ class Decoder(nn.Module):
     Each block's first convolution sees [upsampled features, skip features]; a convolution
     is linear, so it is computed as the sum of its part over the upsampled features and its
     part over the skips (:meth:`skip_terms`), which a rollout computes once for every step
-    that reuses the same skips, instead of concatenating them again at each step.
+    that reuses the same skips, instead of concatenating them again at each step. With the
+    carry path, each first convolution also gets ``carry``'s convolution of the carried skip
+    features, times ``held``'s gate; both start at zero weight, so weights trained without it
+    fine-tune from their own predictions.
     """
 
     def __init__(self, cfg: VPGOConfig, encoder: Encoder, in_channels: int):
@@ -120,6 +135,13 @@ class Decoder(nn.Module):
             cin = cout
         self.blocks = nn.ModuleList(blocks)
         self.out = nn.Conv2d(cin, 3, 3, padding=1)
+        if cfg.camera:
+            channels = list(reversed(encoder.channels))
+            self.carry = nn.ModuleList(nn.Conv2d(c, c, 3, padding=1) for c in channels)
+            self.held = nn.Linear(in_channels * cfg.latent_size[0] * cfg.latent_size[1], 1)
+            for layer in (*self.carry, self.held):
+                nn.init.zeros_(layer.weight)
+                nn.init.zeros_(layer.bias)
 
     def skip_terms(self, skips: list[torch.Tensor]) -> list[torch.Tensor]:
         """Each block's first convolution applied to its skip features alone (no bias), deepest first."""
@@ -128,16 +150,21 @@ class Decoder(nn.Module):
             terms.append(F.conv2d(skip, block[0][0].weight[:, channels:], padding=1))
         return terms
 
-    def forward(self, h: torch.Tensor, skip_terms: list[torch.Tensor]) -> torch.Tensor:
-        """The frame (B, 3, H, W) in [0, 1] from predictor features ``h`` (B, C, 3, 4) and the
-        skips' :meth:`skip_terms` (batch B or 1)."""
+    def forward(self, h: torch.Tensor, skip_terms: list[torch.Tensor],
+                carried: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """The frame (B, 3, H, W) in [0, 1] from predictor features ``h`` (B, C, 3, 4), the
+        skips' :meth:`skip_terms` (batch B or 1) and, with the carry path, the ``carried`` skip
+        features (B, C_l, H_l, W_l), deepest first."""
+        gate = None if carried is None else torch.sigmoid(self.held(h.flatten(1)))[:, :, None, None]
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
-        for block, channels, term in zip(self.blocks, self.upsampled_channels, skip_terms):
+        for level, (block, channels, term) in enumerate(zip(self.blocks, self.upsampled_channels, skip_terms)):
             h = F.interpolate(h, size=term.shape[-2:], mode="nearest")
             first, norm, activation = block[0]
-            h = activation(norm(F.conv2d(h, first.weight[:, :channels], first.bias, padding=1) + term))
-            h = block[1:](h)
+            x = F.conv2d(h, first.weight[:, :channels], first.bias, padding=1) + term
+            if carried is not None:
+                x = x + gate * self.carry[level](carried[level])
+            h = block[1:](activation(norm(x)))
         return torch.sigmoid(self.out(h))
 
 
@@ -198,7 +225,8 @@ class VPGO(nn.Module):
         c = self.cfg
         return (f"VP-GO {c.encoder} x{c.width:g}: {count_parameters(self) / 1e6:.2f}M parameters, "
                 f"rnn {c.rnn_channels}, prior/posterior {c.latent_rnn_channels}, z {c.z_channels}x"
-                f"{c.latent_size[0]}x{c.latent_size[1]}, state {'on' if c.use_state else 'off'}")
+                f"{c.latent_size[0]}x{c.latent_size[1]}, state {'on' if c.use_state else 'off'}, "
+                f"carry path {'on' if c.camera else 'off'}")
 
     def _map(self, layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
         return layer(x).view(x.shape[0], -1, *self.cfg.latent_size)
@@ -208,6 +236,30 @@ class VPGO(nn.Module):
         if self.cfg.use_state:
             parts.append(self._map(self.state_encoder, state))
         return parts
+
+    def _carry_path(self, states: torch.Tensor | None, actions: torch.Tensor, context: int) -> dict | None:
+        """:func:`vpgo.carry.carry_path` of the predicted frames, from the TCP at the last context
+        frame (``states`` (B or 1, >= context, S), position first); None without a camera."""
+        if not self.cfg.camera:
+            return None
+        if states is None:
+            raise ValueError("this model carries along the gripper's path: give it the context states (B, c, S)")
+        start = states[:, context - 1, :3].expand(len(actions), -1)
+        return carry_path(start, actions[:, context - 1:], self.cfg.camera)
+
+    def _carried(self, skips: list[torch.Tensor], path: dict | None, index: int) -> list[torch.Tensor] | None:
+        """The last context frame's ``skips`` (batch B or 1, shallowest first) moved along ``path`` to
+        predicted frame ``index`` and windowed at the carry point, deepest first; None without a path."""
+        if path is None:
+            return None
+        displacement, position = path["displacement"][:, index], path["position"][:, index]
+        carrying = path["carrying"][:, index, None, None, None]
+        carried = []
+        for skip in skips:
+            scale = skip.shape[-1] / self.cfg.image_size[1]  # this level's pixels per image pixel
+            near = window(position * scale, skip.shape[-2:], max(0.5, self.cfg.carry_radius * scale))
+            carried.append(shift(skip, displacement * scale) * (carrying * near).to(skip.dtype))
+        return carried[::-1]
 
     def _predict_frame(self, h_prev, conditioning, z, states):
         x = torch.cat([h_prev, *conditioning, z], dim=1)
@@ -233,6 +285,8 @@ class VPGO(nn.Module):
         encoded = encoded.view(b, t, *encoded.shape[1:])
         context_skips = [s.view(b, t, *s.shape[1:])[:, :context].flatten(0, 1) for s in skips_all]
         skip_terms = [term.view(b, context, *term.shape[1:]) for term in self.decoder.skip_terms(context_skips)]
+        last_skips = [s.view(b, context, *s.shape[1:])[:, -1] for s in context_skips]
+        path = self._carry_path(states, actions, context)
         post_state = prior_state = None
         pred_states = [None, None]
         frames, kls = [], []
@@ -248,7 +302,8 @@ class VPGO(nn.Module):
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
             fed = min(step, context) - 1  # the context frame whose skips this step's decoder uses
-            frames.append(self.decoder(h, [term[:, fed] for term in skip_terms]))
+            carried = self._carried(last_skips, path, step - context) if step >= context else None
+            frames.append(self.decoder(h, [term[:, fed] for term in skip_terms], carried))
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
         return {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
@@ -269,13 +324,16 @@ class VPGO(nn.Module):
         horizon = actions.shape[1] - (c - 1)
         encoded, skips = self.encoder(context_frames.flatten(0, 1))
         encoded = encoded.view(-1, c, *encoded.shape[1:])
-        skip_terms = self.decoder.skip_terms([s.view(-1, c, *s.shape[1:])[:, -1] for s in skips])
+        last_skips = [s.view(-1, c, *s.shape[1:])[:, -1] for s in skips]
+        skip_terms = self.decoder.skip_terms(last_skips)
         if len(context_frames) != 1:  # one context per rollout; a shared one broadcasts
             encoded = encoded.repeat_interleave(samples, dim=0)
             skip_terms = [term.repeat_interleave(samples, dim=0) for term in skip_terms]
+            last_skips = [skip.repeat_interleave(samples, dim=0) for skip in last_skips]
         actions = actions.repeat_interleave(samples, dim=0)
         if states is not None and len(states) != 1:
             states = states.repeat_interleave(samples, dim=0)
+        path = self._carry_path(states, actions, c)
         prior_state, pred_states = None, [None, None]
         h_prev, outputs = encoded[:, 0].expand(rows, -1, -1, -1), []
         scaled = actions / self.action_scale
@@ -288,7 +346,7 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step].expand(rows, -1, -1, -1)
                 continue
-            frame = self.decoder(h, skip_terms)
+            frame = self.decoder(h, skip_terms, self._carried(last_skips, path, step - c))
             outputs.append(frame)
             if step < c + horizon - 1:
                 h_prev = self.encoder(frame)[0]

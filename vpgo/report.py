@@ -11,7 +11,8 @@ from collect.files import atomic_write
 from sim.media import contact_sheet, upscale, write_gif, write_png
 
 LABELS = {"model": "VP-GO", "shuffled_actions": "VP-GO, shuffled actions", "copy_last_frame": "copy last frame"}
-TITLES = {"psnr": "PSNR (dB)", "ssim": "SSIM", "lpips": "LPIPS", "object_psnr": "object PSNR (dB)", "fvd": "FVD"}
+TITLES = {"psnr": "PSNR (dB)", "ssim": "SSIM", "lpips": "LPIPS", "object_psnr": "object PSNR (dB)",
+          "arrived_psnr": "arrived PSNR (dB)", "left_psnr": "left PSNR (dB)", "fvd": "FVD"}
 OUTLINE = (255, 230, 0)  # the moved objects' mask, drawn on the pictures
 
 
@@ -171,7 +172,9 @@ def write_report(out: Path, report: dict, grid: list[dict]) -> None:
             lines += [f"## Per stage ({LABELS[variant]})", "", phase_table(results, metrics, variant), ""]
     if "object_psnr" in metrics:
         lines += ["Object PSNR: inside the mask of the objects that move in the window (where each is in a frame, "
-                  "together with where it was at the last context frame; outlined in yellow in the pictures).", ""]
+                  "together with where it was at the last context frame; outlined in yellow in the pictures). "
+                  "Arrived PSNR: inside where they are in the frame only; left PSNR: where they were at the last "
+                  "context frame and are not in the frame.", ""]
     lines += [f"Evaluation took {protocol['seconds']:.0f} s on {protocol['device']}.", ""]
     lines += [f"![{p}]({p})" for p in pictures if p.endswith(".png")]
     with atomic_write(out / "metrics.json") as tmp:

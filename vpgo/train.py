@@ -41,7 +41,8 @@ from tqdm import tqdm
 
 from collect.dataset import EpisodeDataset
 from collect.lerobot import LeRobotKeys
-from vpgo.checkpoint import check_same_config, load_checkpoint, save_checkpoint
+from vpgo.carry import camera_numbers
+from vpgo.checkpoint import check_same_config, load_checkpoint, load_fine_tuned, save_checkpoint
 from vpgo.device import Precision, resolve_device, resolve_precision
 from vpgo.metrics import masked_psnr, psnr
 from vpgo.model import CONFIGS, CONTEXT_FRAMES, VPGO, VPGOConfig
@@ -74,6 +75,7 @@ class TrainConfig:
     val_every: int = 500
     val_windows: int = 64
     use_state: bool = False
+    carry: bool = False  # the carry path (vpgo.carry) through the training episodes' one camera; may be added by --init
     encoder: str | None = None  # override the named config's encoder (ablation A2)
     windows: str = "any"  # any | action: one window per semantic action
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
@@ -246,6 +248,8 @@ def setup(cfg: TrainConfig) -> TrainingState:
     if len(train_set) < cfg.batch_size * world:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
+    if cfg.carry:
+        model_cfg = replace(model_cfg, camera=camera_numbers(*train_set.camera()))
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
     model = VPGO(model_cfg).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -267,8 +271,8 @@ def setup(cfg: TrainConfig) -> TrainingState:
         torch.set_rng_state(saved["rng"][rank % len(saved["rng"])])
     elif cfg.init:
         saved = load_checkpoint(cfg.init, device)
-        check_same_config(cfg.init, saved["model_config"], asdict(model_cfg))
-        model.load_state_dict(saved["model"])
+        check_same_config(cfg.init, saved["model_config"], asdict(model_cfg), fine_tuning=True)
+        load_fine_tuned(cfg.init, model, saved["model"])
     return state
 
 

@@ -1,0 +1,80 @@
+"""Can a model draw the carried object where it arrives, even when shown the true frames?
+
+    python -m benchmarks.carry_capacity --data DATA [--checkpoint CKPT] [--windows 48] [--json PATH]
+
+On whole-action windows of the test split (2 context frames, then the checkpoint's training
+horizon), at the last predicted frame: PSNR where the moved object arrived (``arrived_psnr``)
+and where it left (``left_psnr``), for the model fed the true previous frames with the
+posterior latent (teacher forcing, ``own_frames=0``: what it could draw with everything
+known), the model's own rollout from the prior's mean (what planning sees), and copy-last-
+frame. A mechanism that cannot draw the arrived part when teacher-forced will not draw it
+in rollouts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+
+from benchmarks.machine import invocation, machine_record
+from collect.dataset import EpisodeDataset
+from collect.files import recorded_path
+from vpgo.checkpoint import load_checkpoint, model_from_checkpoint, resolve_checkpoint
+from vpgo.evaluate import select_sequences
+from vpgo.metrics import masked_psnr
+from vpgo.model import CONTEXT_FRAMES
+
+
+@torch.no_grad()
+def last_frame_scores(model, loader: DataLoader, context: int) -> dict[str, dict[str, float]]:
+    """{variant: {region: mean PSNR}} at the last frame, over windows where the region is seen."""
+    values: dict[str, dict[str, list]] = {v: {"arrived": [], "left": []}
+                                          for v in ("teacher_forced", "rollout", "copy_last_frame")}
+    for batch in loader:
+        images, actions, states = batch["images"], batch["actions"], batch["states"]
+        torch.manual_seed(0)
+        forced = model(images, actions, states, context=context)["frames"][:, -1]
+        rollout = model.predict(images[:, :context], actions, 1, states[:, :context], temperature=0.0)[:, 0, -1]
+        truth = images[:, -1]
+        arrived = batch["arrived_mask"][:, -1]
+        regions = {"arrived": arrived, "left": batch["object_mask"][:, -1] & ~arrived}
+        for variant, frame in (("teacher_forced", forced), ("rollout", rollout),
+                               ("copy_last_frame", images[:, context - 1])):
+            for region, mask in regions.items():
+                values[variant][region] += masked_psnr(frame, truth, mask).tolist()
+    return {v: {r: float(np.nanmean(x)) for r, x in regions.items()} for v, regions in values.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", nargs="+", required=True)
+    parser.add_argument("--checkpoint", default=None, help="default: the shipped model")
+    parser.add_argument("--split", default="test", choices=("train", "val", "test"))
+    parser.add_argument("--windows", type=int, default=48, help="whole-action windows, drawn with seed 0")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    path = resolve_checkpoint(args.checkpoint)
+    train_config = load_checkpoint(path).get("train_config", {})
+    context, horizon = train_config.get("context", CONTEXT_FRAMES), train_config.get("horizon", 43)
+    model = model_from_checkpoint(path).eval()
+    dataset = EpisodeDataset(args.data, args.split, context, horizon, model.cfg.image_size, object_masks=True,
+                             starts="action")
+    chosen = select_sequences(len(dataset), args.windows, 0)
+    scores = last_frame_scores(model, DataLoader(Subset(dataset, chosen.tolist()), batch_size=8), context)
+    result = {"checkpoint": recorded_path(path), "windows": len(chosen), "split": args.split, "context": context,
+              "horizon": horizon, "last_frame_psnr": scores, "machine": machine_record(), "command": invocation()}
+    print(f"{recorded_path(path)}, {len(chosen)} {args.split} windows, last of {horizon} frames (dB):")
+    for variant, regions in scores.items():
+        print(f"  {variant:16s} arrived {regions['arrived']:5.2f}  left {regions['left']:5.2f}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()

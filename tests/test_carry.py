@@ -1,0 +1,110 @@
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from sim import PandaHeapEnv
+from sim.camera import CameraIntrinsics
+from vpgo.carry import camera_numbers, carry_path, carry_points, project, shift, window
+from vpgo.model import CONFIGS, VPGO
+
+
+@pytest.fixture(scope="module")
+def camera():
+    env = PandaHeapEnv()
+    env.reset(seed=0)
+    numbers = camera_numbers(env.camera_intrinsics(48, 64), *env.camera_pose())
+    env.close()
+    return numbers
+
+
+def test_projection_agrees_with_the_renderer_within_a_pixel_on_a_marker(camera):
+    """A small red sphere rendered by MuJoCo through the environment's camera (at 96x128) lands
+    where project() says, for points across the box."""
+    position, rotation = np.array(camera[4:7]), np.array(camera[7:]).reshape(3, 3)
+    quaternion = np.zeros(4)
+    mujoco.mju_mat2Quat(quaternion, rotation.ravel())
+    markers = [(0.45, -0.1, 0.05), (0.52, 0.0, 0.15), (0.6, 0.12, 0.03), (0.47, 0.1, 0.12)]
+    height, width = 96, 128
+    fovy = np.rad2deg(2 * np.arctan(24 / camera[1]))  # from fy at 48 rows
+    scale = height / 48
+    for marker in markers:
+        xml = f"""<mujoco><visual><global offwidth="{width}" offheight="{height}"/></visual><worldbody>
+          <camera name="front" pos="{' '.join(map(str, position))}" quat="{' '.join(map(str, quaternion))}"
+                  fovy="{fovy}"/>
+          <geom type="sphere" size="0.006" pos="{' '.join(map(str, marker))}" rgba="1 0 0 1"/>
+          </worldbody></mujoco>"""
+        model = mujoco.MjModel.from_xml_string(xml)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        with mujoco.Renderer(model, height, width) as renderer:
+            renderer.enable_segmentation_rendering()
+            renderer.update_scene(data, camera="front")
+            seen = renderer.render()[..., 0] >= 0  # geom ids; -1 where nothing is
+        rows, cols = np.nonzero(seen)
+        rendered = np.array([cols.mean() + 0.5, rows.mean() + 0.5])  # pixel centres
+        projected = project(torch.tensor(marker), camera).numpy() * scale
+        assert len(rows) > 3 and np.linalg.norm(rendered - projected) < 1.0, (marker, rendered, projected)
+    intrinsics = CameraIntrinsics.from_fovy(fovy, 48, 64)
+    assert camera[:4] == pytest.approx((intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy))
+
+
+def grasp_and_move_actions(closed_steps: int = 6) -> torch.Tensor:
+    """3 steps down (gripper open), 2 closing, lift 2 x 3 cm, move 3 x 2 cm in y, open, back up."""
+    steps = ([(0, 0, -0.02, 0, -1)] * 3 + [(0, 0, 0, 0, 1)] * 2 + [(0, 0, 0.03, 0, 1)] * 2
+             + [(0, 0.02, 0, 0, 1)] * 3 + [(0, 0, 0, 0, -1)] + [(0, 0, 0.03, 0, -1)] * 2)
+    return torch.tensor(steps, dtype=torch.float32)[None]
+
+
+def test_the_carry_point_waits_at_the_grasp_follows_the_closed_gripper_and_drops_below_its_release():
+    start = torch.tensor([[0.5, 0.0, 0.2]])
+    point, grasp, closed = carry_points(start, grasp_and_move_actions())
+    assert torch.allclose(grasp, torch.tensor([[0.5, 0.0, 0.14]]))
+    assert closed.tolist() == [[False] * 3 + [True] * 10]
+    assert torch.allclose(point[0, :5], grasp.expand(5, 3))  # before and while closing: where it will be
+    assert torch.allclose(point[0, 6], torch.tensor([0.5, 0.0, 0.2]))  # lifted 6 cm
+    assert torch.allclose(point[0, 9], torch.tensor([0.5, 0.06, 0.2]))  # moved 6 cm
+    # Released: below where it opened, at the grasp's height, while the gripper goes up.
+    assert torch.allclose(point[0, 10:], torch.tensor([0.5, 0.06, 0.14]).expand(3, 3))
+
+
+def test_the_carry_path_moves_a_constructed_blob_along_the_projected_path(camera):
+    start = torch.tensor([[0.5, 0.0, 0.2]])
+    actions = grasp_and_move_actions()
+    path = carry_path(start, actions, camera)
+    grasp_pixel = project(torch.tensor([0.5, 0.0, 0.14]), camera)
+    ys, xs = torch.meshgrid(torch.arange(48.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
+    blob = torch.exp(-((xs - grasp_pixel[0]) ** 2 + (ys - grasp_pixel[1]) ** 2) / 2.0)[None, None]  # in context
+    moved = shift(blob, path["displacement"][0]) * window(path["position"][0], (48, 64), 3.0)
+    mass = moved.flatten(1).sum(1)
+    centre = torch.stack([(moved[:, 0] * xs).flatten(1).sum(1), (moved[:, 0] * ys).flatten(1).sum(1)], 1) / mass[:, None]
+    assert (centre - path["position"][0]).norm(dim=1).max() < 0.3  # the blob is where the path says
+    assert (path["position"][0, -1] - grasp_pixel).norm() > 3  # and that is elsewhere at the end
+    assert path["carrying"][0].tolist() == [0.0] * 3 + [1.0] * 10
+
+
+def test_a_carry_model_starts_as_the_model_it_fine_tunes_and_changes_only_after_the_grasp(camera):
+    from vpgo.checkpoint import load_fine_tuned
+
+    torch.manual_seed(0)
+    plain = VPGO(CONFIGS["tiny"]).eval()
+    carrying = VPGO(replace(CONFIGS["tiny"], camera=camera)).eval()
+    load_fine_tuned("plain.pt", carrying, plain.state_dict())
+    images = torch.rand(2, 15, 3, 48, 64)
+    actions = torch.cat([torch.zeros(2, 1, 5), grasp_and_move_actions().expand(2, -1, -1)], 1)
+    states = torch.tensor([0.5, 0.0, 0.2, 0.0, 0.08]).expand(2, 2, 5)
+
+    def rollout(model):
+        torch.manual_seed(1)
+        return model.predict(images[:, :2], actions, 2, states)
+
+    assert torch.equal(rollout(plain), rollout(carrying))
+    with torch.no_grad():
+        for mix in carrying.decoder.carry:
+            mix.weight.normal_(std=0.1)
+    changed = (rollout(plain) - rollout(carrying)).abs().flatten(3).amax(3)  # (B, samples, frames)
+    assert changed[..., :3].max() == 0 and changed[..., 3:].min() > 1e-3  # the gripper closes at frame 3
+    with pytest.raises(ValueError, match="give it the context states"):
+        carrying.predict(images[:, :2], actions, 1)
