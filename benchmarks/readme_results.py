@@ -1,11 +1,13 @@
-"""Write the README's results section from the benchmark outputs in docs/results/ (never by hand).
+"""Write the README's headline table and docs/results.md from the benchmark outputs in docs/results/
+(never by hand).
 
     python -m benchmarks.readme_results [--check]
 
 Reads sim_throughput.json, train_throughput.json, collect_500_grasp_summary.json,
-evaluation/metrics.json, visual_mpc/summary.json and experiments/*.md, and replaces the text between
-the README's ``<!-- results:start -->`` and ``<!-- results:end -->`` markers. With
---check it only reports whether the README is up to date.
+evaluation/metrics.json, visual_mpc/**/summary.json and experiments/*.md, and replaces the
+text between the ``<!-- results:start -->`` and ``<!-- results:end -->`` markers of README.md
+(the headline table) and docs/results.md (everything). With --check it only reports whether
+both are up to date.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import json
 import re
 import sys
 from pathlib import Path
+
+from vpgo.report import LABELS
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
@@ -58,7 +62,8 @@ def evaluation(r: dict) -> str:
     fvd = p["fvd"]
     data = " ".join(Path(d).name for d in p["data"])
     lines = [f"- **Evaluation** (`evaluate-vpgo --checkpoint {Path(p['checkpoint']).name} --data {data} "
-             f"--samples {p['samples']} --sequences {p['config']['sequences']} --horizon {p['horizon']} "
+             f"--samples {p['samples']} --sequences {p['config']['sequences']} --windows {p.get('windows', 'any')} "
+             f"--horizon {p['horizon']} "
              f"--fvd-samples {fvd['generated_per_sequence'] if fvd else '-'}`, "
              f"split {p['split']}: {p['sequences']} sequences from {p['episodes']} episodes, {p['seconds'] / 60:.0f} min "
              f"on {p['device']}). Mean ± standard error over sequences; SSIM in percent."
@@ -87,6 +92,38 @@ def experiments() -> list[str]:
     return parts
 
 
+# The closed-loop runs the headline reports: (folder, which seeds, whether settings were chosen on them)
+PLANNING_RUNS = (("visual_mpc", "1000-1019, settings chosen on them"), ("visual_mpc/heldout_seeds", "1020-1039"),
+                 ("visual_mpc/heldout_2000", "2000-2039, never used to choose"))
+HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
+
+
+def headline() -> str:
+    """The README's table: planning success with and without the model, and the prediction's
+    object PSNR against copy-last-frame at the final goal."""
+    lines = ["| goal tasks (seeds) | " + " | ".join(HEADLINE_PLANNERS.values()) + " |", "|---" * 4 + "|"]
+    for folder, seeds in PLANNING_RUNS:
+        run = _load(f"{folder}/summary.json")
+        if run is None:
+            continue
+        cells = []
+        for planner in HEADLINE_PLANNERS:
+            rows = [r for r in run["rows"] if r["planner"] == planner]
+            cells.append(f"{sum(r['success'] for r in rows)}/{len(rows)}" if rows else "-")
+        lines.append(f"| {seeds} | " + " | ".join(cells) + " |")
+    evaluation = _load("evaluation/metrics.json")
+    if evaluation:
+        p, results = evaluation["protocol"], evaluation["results"]
+        lines += ["", f"Prediction at the last frame of whole actions ({p['sequences']} test windows, average of "
+                  f"{p['samples']} samples, dB; `docs/results/evaluation/`):", "",
+                  "| | whole frame | object mask | where the object arrived | where it left |", "|---|---|---|---|---|"]
+        for variant in ("model", "copy_last_frame", "shuffled_actions"):
+            cells = [results[variant].get(m, {}).get("final_goal", {}).get("average")
+                     for m in ("psnr", "object_psnr", "arrived_psnr", "left_psnr")]
+            lines.append(f"| {LABELS[variant]} | " + " | ".join(f"{c['mean']:.1f}" if c else "-" for c in cells) + " |")
+    return "\n".join(lines)
+
+
 def section() -> str:
     parts = []
     for name, render in (("sim_throughput.json", simulation), ("collect_500_grasp_summary.json", collection),
@@ -97,19 +134,26 @@ def section() -> str:
     return "\n".join(parts + experiments())
 
 
+def replaced(path: Path, text: str) -> tuple[str, str]:
+    """(the file as it is, the file with ``text`` between its markers)."""
+    current = path.read_text()
+    if START not in current or END not in current:
+        sys.exit(f"{path.relative_to(ROOT)}: no {START} ... {END} markers")
+    head, rest = current.split(START, 1)
+    _, tail = rest.split(END, 1)
+    return current, f"{head}{START}\n{text}\n{END}{tail}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args()
-    readme = (ROOT / "README.md").read_text()
-    if START not in readme or END not in readme:
-        sys.exit(f"README.md: no {START} ... {END} markers")
-    head, rest = readme.split(START, 1)
-    _, tail = rest.split(END, 1)
-    updated = f"{head}{START}\n{section()}\n{END}{tail}"
-    if args.check:
-        sys.exit(0 if updated == readme else "README.md results are out of date: run python -m benchmarks.readme_results")
-    (ROOT / "README.md").write_text(updated)
+    for path, text in ((ROOT / "README.md", headline()), (ROOT / "docs" / "results.md", section())):
+        current, updated = replaced(path, text)
+        if args.check and updated != current:
+            sys.exit(f"{path.relative_to(ROOT)} results are out of date: run python -m benchmarks.readme_results")
+        if not args.check:
+            path.write_text(updated)
 
 
 if __name__ == "__main__":

@@ -11,10 +11,9 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-import os
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported
+import sim  # noqa: F401, E402  (first: sim sets MUJOCO_GL before anything imports MuJoCo)
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402

@@ -1,5 +1,3 @@
 """PandaGrasp-style data collection (semantic actions over the simulated Panda)."""
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
+import sim  # noqa: F401  (first: sim sets MUJOCO_GL before anything imports MuJoCo)

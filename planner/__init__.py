@@ -1,5 +1,3 @@
 """Visual model-predictive control with VP-GO."""
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
+import sim  # noqa: F401  (first: sim sets MUJOCO_GL before anything imports MuJoCo)

@@ -28,9 +28,10 @@ def main(argv: list[str] | None = None) -> None:
     result = run_visual_mpc(args.goal, args.out)
     detail = result["success_detail"]
     verdict = "SUCCESS" if result["success"] else "failure"
+    precision = result["precision"]
     print(f"{verdict}: {detail['moved_object']} ended {100 * detail['moved_object_error']:.1f} cm from its goal "
           f"position (success radius {100 * detail['radius']:.0f} cm); {result['steps']} steps, planning "
-          f"{sum(result['planning_seconds_per_replan']):.0f} s")
+          f"{sum(result['planning_seconds_per_replan']):.0f} s in {precision['name']} ({precision['reason']})")
     for name, path in result["outputs"].items():
         print(f"{name + ':':13s}{path}")
 

@@ -1,6 +1,4 @@
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports MuJoCo
+import sim  # noqa: F401  (first: sim sets MUJOCO_GL before anything imports MuJoCo)
 
 from pathlib import Path  # noqa: E402
 

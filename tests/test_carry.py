@@ -85,7 +85,7 @@ def test_the_carry_path_moves_a_constructed_blob_along_the_projected_path(camera
     assert path["carrying"][0].tolist() == [0.0] * 3 + [1.0] * 10
 
 
-def test_a_carry_model_starts_as_the_model_it_fine_tunes_and_changes_only_after_the_grasp(camera):
+def test_a_carry_model_predicts_as_the_model_it_fine_tunes_until_the_gripper_closes(camera):
     from vpgo.checkpoint import load_fine_tuned
 
     torch.manual_seed(0)
@@ -100,11 +100,26 @@ def test_a_carry_model_starts_as_the_model_it_fine_tunes_and_changes_only_after_
         torch.manual_seed(1)
         return model.predict(images[:, :2], actions, 2, states)
 
-    assert torch.equal(rollout(plain), rollout(carrying))
-    with torch.no_grad():
-        for mix in carrying.decoder.carry:
-            mix.weight.normal_(std=0.1)
     changed = (rollout(plain) - rollout(carrying)).abs().flatten(3).amax(3)  # (B, samples, frames)
-    assert changed[..., :3].max() == 0 and changed[..., 3:].min() > 1e-3  # the gripper closes at frame 3
+    # The gripper closes at frame 3 and lifts from frame 5: until then nothing has moved.
+    assert changed[..., :5].max() < 1e-5 and changed[..., 5:].min() > 1e-3
+    with torch.no_grad():
+        carrying.decoder.held.bias.fill_(-30.0)  # holds nothing: the model it fine-tunes
+    torch.testing.assert_close(rollout(plain), rollout(carrying), atol=1e-6, rtol=0)
     with pytest.raises(ValueError, match="give it the context states"):
         carrying.predict(images[:, :2], actions, 1)
+
+
+def test_carrying_draws_the_last_context_frames_features_where_the_carry_point_is(camera):
+    """The decoder's input skips, as the carry path changes them, show the context's blob moved."""
+    model = VPGO(replace(CONFIGS["tiny"], camera=camera))
+    path = model._carry_path(torch.tensor([[[0.5, 0.0, 0.2, 0.0, 0.08]] * 2]), torch.cat(
+        [torch.zeros(1, 1, 5), grasp_and_move_actions()], 1), 2)
+    grasp_pixel = project(torch.tensor([0.5, 0.0, 0.14]), camera)
+    ys, xs = torch.meshgrid(torch.arange(48.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
+    blob = torch.exp(-((xs - grasp_pixel[0]) ** 2 + (ys - grasp_pixel[1]) ** 2) / 2.0)[None, None]
+    last = len(path["position"][0]) - 1
+    change = model._carried([blob], path, last)[0][0, 0]  # what carrying adds to the skips at the last frame
+    peak = torch.nonzero(change == change.max())[0].float() + 0.5
+    assert (peak.flip(0) - path["position"][0, last]).norm() < 1.0 and change.max() > 0.8
+    assert change.abs()[(ys - grasp_pixel[1]).abs() + (xs - grasp_pixel[0]).abs() < 2].max() < 0.05  # not at the grasp

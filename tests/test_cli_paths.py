@@ -85,6 +85,7 @@ def test_an_unwritable_output_folder_is_refused():
     refused(collect_main, ["--n", 1, "--out", "/proc/sys/vpgo-episodes"], "--out", "cannot be written")
 
 
+@pytest.mark.slow
 def test_missing_parents_of_an_output_folder_are_made(tmp_path):
     out = tmp_path / "new" / "nested" / "episodes"
     collect_main(["--n", "1", "--out", str(out), "--workers", "1", "--quiet"])

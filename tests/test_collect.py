@@ -125,6 +125,7 @@ def reference(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_parallel_collection_writes_valid_episodes(reference):
     summary = json.loads((reference / "summary.json").read_text())
     assert summary["episodes"] == 3 and summary["grasp_attempts"] == 3
@@ -139,6 +140,7 @@ def test_parallel_collection_writes_valid_episodes(reference):
         assert len(episode.grasps) == 1
 
 
+@pytest.mark.slow
 def test_shards_are_disjoint_and_combine_into_the_unsharded_run(reference, tmp_path):
     assert sorted(shard_indices(3, (0, 2)) + shard_indices(3, (1, 2))) == [0, 1, 2]
     for k in range(2):
@@ -147,6 +149,7 @@ def test_shards_are_disjoint_and_combine_into_the_unsharded_run(reference, tmp_p
     assert (tmp_path / "summary_shard1of2.json").exists()
 
 
+@pytest.mark.slow
 def test_killed_collection_resumes_to_identical_files(reference, tmp_path):
     code = ("from collect.cli import collect_main; "
             f"collect_main(['--n', '3', '--out', {str(tmp_path)!r}, '--workers', '1', '--seed', '5', '--quiet'])")
@@ -165,6 +168,7 @@ def test_killed_collection_resumes_to_identical_files(reference, tmp_path):
     assert not list(tmp_path.glob(".episode_*"))
 
 
+@pytest.mark.slow
 def test_sigterm_stops_parallel_collection_with_one_line(reference, tmp_path):
     import signal
 
@@ -205,6 +209,7 @@ def test_a_shard_leaves_other_shards_partial_files_alone(tmp_path):
     assert other.exists() and not mine.exists()
 
 
+@pytest.mark.slow
 def test_several_semantic_actions_in_one_episode():
     from collect.policies import grasp_episode
 
@@ -262,6 +267,7 @@ def test_segmentation_is_stored_and_follows_the_carried_object(reference):
     assert checked >= 1
 
 
+@pytest.mark.slow
 def test_jpeg_episode_files_read_back(episode_dir, tmp_path):
     from collect.dataset import EpisodeDataset
     from collect.episode_file import write_episode

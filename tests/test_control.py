@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from collect.hierarchy import GRASP_AND_HOLD, SemanticAction
 from collect.hierarchy import elementary_movements
@@ -11,6 +12,7 @@ FREE_SPACE_TARGETS = [
 ]
 
 
+@pytest.mark.slow
 def test_ik_tracks_free_space_targets_within_5mm():
     env = PandaHeapEnv()
     env.reset(seed=0)
@@ -32,6 +34,7 @@ def test_closing_yaw_is_across_the_narrow_side():
     assert width_across(points, yaw) < 0.021
 
 
+@pytest.mark.slow
 def test_scripted_grasp_lifts_the_highest_soft_object_in_8_of_10_seeds():
     env = PandaHeapEnv()
     successes = []

@@ -19,6 +19,7 @@ def rollout(seed: int) -> tuple[np.ndarray, np.ndarray]:
             np.stack([s.observation["depth"] for s in steps]))
 
 
+@pytest.mark.slow
 def test_same_seed_and_actions_give_identical_images():
     rgb, depth = rollout(3)
     rgb_again, depth_again = rollout(3)
@@ -27,6 +28,7 @@ def test_same_seed_and_actions_give_identical_images():
     assert not np.array_equal(rgb, other)
 
 
+@pytest.mark.slow
 def test_images_are_identical_across_processes():
     code = ("import sys; from tests.test_env import rollout; "
             "rgb, depth = rollout(3); sys.stdout.buffer.write(rgb.tobytes() + depth.tobytes())")

@@ -87,6 +87,7 @@ def test_experiments_write_their_tables_and_share_the_baseline_at_smoke_scale(tm
     assert "From scratch: no picture" in log and "![finetune](predictions_finetune.png)" in log
 
 
+@pytest.mark.slow
 def test_a_finished_experiment_model_is_reused_without_collecting_its_data(tmp_path):
     from scripts.experiments.common import parser, train
 

@@ -134,6 +134,7 @@ def goal_task(tmp_path_factory):
     return out, goal
 
 
+@pytest.mark.slow
 def test_the_scripted_goal_succeeds_and_doing_nothing_does_not(goal_task):
     path, goal = goal_task
     assert json.loads(path.with_name("goal.json").read_text())["moved_object"] == goal["moved_object"]
@@ -150,6 +151,7 @@ def test_the_scripted_goal_succeeds_and_doing_nothing_does_not(goal_task):
     env.close()
 
 
+@pytest.mark.slow
 def test_closed_loop_runs_write_all_outputs(goal_task, tiny_checkpoint, tmp_path):
     path, goal = goal_task
     fast = MPCConfig(planner="cem", max_steps=2, cem=CEMConfig(iterations=1, samples=8, elites=2))
@@ -169,6 +171,7 @@ def test_closed_loop_runs_write_all_outputs(goal_task, tiny_checkpoint, tmp_path
     assert isinstance(result["success"], bool) and (tmp_path / "sem" / "video.gif").is_file()
 
 
+@pytest.mark.slow
 def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_checkpoint):
     from vpgo.checkpoint import model_from_checkpoint
 
@@ -193,6 +196,7 @@ def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_che
     env.close()
 
 
+@pytest.mark.slow
 def test_a_required_predicted_gain_stops_after_the_first_action_at_a_plan_predicted_no_better(
         goal_task, tiny_checkpoint, monkeypatch):
     import planner.mpc
@@ -211,6 +215,7 @@ def test_a_required_predicted_gain_stops_after_the_first_action_at_a_plan_predic
     env.close()
 
 
+@pytest.mark.slow
 def test_icem_and_random_planners_close_the_loop(goal_task, tiny_checkpoint):
     from vpgo.checkpoint import model_from_checkpoint
 
@@ -244,6 +249,7 @@ def test_bad_goal_images_are_refused_clearly(tmp_path):
         assert read_goal_image(tmp_path / "big.png", (48, 64)).shape == (48, 64, 3)
 
 
+@pytest.mark.slow
 def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
     from vpgo.checkpoint import model_from_checkpoint
 
@@ -260,6 +266,7 @@ def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
     assert run.returncode != 0 and "alpha channel" in run.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_goal_image_proposals_land_on_the_goal_object(goal_task):
     path, goal = goal_task
     env = PandaHeapEnv()
@@ -278,6 +285,7 @@ def test_goal_image_proposals_land_on_the_goal_object(goal_task):
     env.close()
 
 
+@pytest.mark.slow
 def test_the_oracle_perturbed_action_moves_grasp_and_target_by_the_same_seeded_centimetre(goal_task):
     action = SemanticAction.from_json(goal_task[1]["action"])
     first, again, other = perturbed_action(action, 7), perturbed_action(action, 7), perturbed_action(action, 8)
@@ -297,6 +305,7 @@ def test_the_oracle_perturbed_action_moves_grasp_and_target_by_the_same_seeded_c
         perturbed_action(action, 7, parts=("yaw",))
 
 
+@pytest.mark.slow
 def test_the_benchmark_oracle_row_reaches_its_goal(goal_task):
     from benchmarks.visual_mpc import run_task
 
@@ -306,6 +315,7 @@ def test_the_benchmark_oracle_row_reaches_its_goal(goal_task):
     assert row["success"] and row["moved_object_error"] < 0.01 and row["after_actions"] == []
 
 
+@pytest.mark.slow
 def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
     path, goal = goal_task
     scripted = SemanticAction.from_json(goal["action"])
@@ -380,6 +390,7 @@ def test_the_ranking_probe_scores_each_cost_by_the_candidate_it_ranks_first():
     assert "| l2 + prior 10 | predicted frames | +1.00 | 2/2 | 1.0 |" in lines
 
 
+@pytest.mark.slow
 def test_the_ranking_probe_varies_only_the_part_it_names(goal_task, tiny_checkpoint):
     from benchmarks.cost_ranking import probe_task
     from vpgo.checkpoint import model_from_checkpoint

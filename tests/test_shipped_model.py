@@ -1,3 +1,4 @@
+import pytest
 """The model, goal and sequences that ship with the package (made by scripts/train_default_model.sh)."""
 
 import json
@@ -17,6 +18,7 @@ from vpgo.metrics import psnr
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
+@pytest.mark.slow
 def test_shipped_model_is_small_weights_only_and_follows_its_actions():
     assert DEFAULT_CHECKPOINT.stat().st_size <= 20e6
     payload = load_checkpoint(DEFAULT_CHECKPOINT)
@@ -39,6 +41,7 @@ def test_shipped_model_is_small_weights_only_and_follows_its_actions():
     assert ours > shuffled + 3 and ours > copy + 2, (ours, shuffled, copy)
 
 
+@pytest.mark.slow
 def test_example_goal_is_reachable_and_recorded_with_the_arm_back_and_the_heap_at_rest():
     goal = json.loads((EXAMPLES / "goal.json").read_text())
     goal_image = iio.imread(EXAMPLES / "goal.png")

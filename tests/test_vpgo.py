@@ -123,6 +123,7 @@ def losses(out: Path) -> list[float]:
     return [json.loads(line)["loss"] for line in (out / "metrics.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_tiny_overfits_a_handful_of_sequences(episode_dir, tmp_path):
     from collect.episode_file import read_episode, write_episode
 
@@ -151,6 +152,7 @@ def test_cosine_schedule_warms_up_then_decays_to_min_lr():
     assert lr_factor(constant, 100) == 1.0
 
 
+@pytest.mark.slow
 def test_resume_continues_exactly(episode_dir, tmp_path):
     train(run_config(episode_dir, tmp_path / "straight"))
     train(run_config(episode_dir, tmp_path / "resumed", steps=2))
@@ -205,6 +207,13 @@ def test_fine_tune_starts_from_the_checkpoint(episode_dir, tmp_path):
     with pytest.raises(CheckpointError, match="another model config"):
         train(run_config(episode_dir, tmp_path / "other", steps=1, config="small",
                          init=str(tmp_path / "pre" / "final.pt")))
+    # Fine-tuning may add the carry path, through the episodes' camera, and nothing else.
+    train(run_config(episode_dir, tmp_path / "carry", steps=1, init=str(tmp_path / "pre" / "final.pt"), carry=True,
+                     windows="action", horizon=20, batch_size=2))
+    camera = load_checkpoint(tmp_path / "carry" / "final.pt")["model_config"]["camera"]
+    assert len(camera) == 16 and tuple(camera[2:4]) == (32.0, 24.0)  # the principal point at 48x64
+    with pytest.raises(CheckpointError, match="camera"):  # not taken away again
+        train(run_config(episode_dir, tmp_path / "uncarried", steps=1, init=str(tmp_path / "carry" / "final.pt")))
 
 
 def test_nan_loss_stops_without_saving(episode_dir, tmp_path):
@@ -256,6 +265,7 @@ def test_checkpoints_of_removed_experiments_load_only_with_them_off(tmp_path):
         model_from_checkpoint(on)
 
 
+@pytest.mark.slow
 def test_two_process_gloo_ddp(episode_dir, tmp_path):
     script = Path(sys.executable).with_name("train-vpgo")
     assert script.exists(), "the package is not installed: pip install -e ."
@@ -270,6 +280,7 @@ def test_two_process_gloo_ddp(episode_dir, tmp_path):
     assert load_checkpoint(out / "final.pt")["step"] == 3
 
 
+@pytest.mark.slow
 def test_sigterm_saves_a_checkpoint_that_resumes(episode_dir, tmp_path):
     import signal
     import time
@@ -353,6 +364,7 @@ def test_change_weighted_loss_weighs_only_changed_pixels(episode_dir, tmp_path):
     assert [trained_length(curriculum, s) for s in (0, 50, 100, 500)] == [12, 22, 32, 32]
 
 
+@pytest.mark.slow
 def test_action_windows_start_two_frames_before_each_semantic_action(tmp_path):
     from collect.dataset import EpisodeDataset
     from collect.episode_file import write_episode
@@ -371,6 +383,7 @@ def test_action_windows_start_two_frames_before_each_semantic_action(tmp_path):
     assert len(whole) == 1  # the second action has no room for so long a window: skipped
 
 
+@pytest.mark.slow
 def test_kl_stays_informative_after_a_tiny_run(episode_dir, tmp_path):
     from torch.utils.data import DataLoader
 

@@ -77,27 +77,29 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
 
 
 # What fine-tuning may add to a checkpoint's model: the carry path, its config fields and the
-# zero-started weights that come with it (the other fields must stay as they were).
-ADDED_BY_FINE_TUNING = {"camera": ("decoder.carry.", "decoder.held."), "carry_radius": ()}
+# weights that come with it, which keep their initial values (the other fields must stay as
+# they were).
+ADDED_BY_FINE_TUNING = {"camera": ("decoder.held.",), "carry_radius": ()}
 
 
 def check_same_config(path: str | Path, saved: dict, expected: dict, fine_tuning: bool = False) -> None:
     """Refuse weights made for another architecture, naming the fields that differ. A field the
     checkpoint lacks (added to VPGOConfig since) counts as its default: the old behaviour. When
-    ``fine_tuning``, the fields of ``ADDED_BY_FINE_TUNING`` may go from their default to a value."""
+    ``fine_tuning`` a checkpoint without the carry path, the fields of ``ADDED_BY_FINE_TUNING``
+    may differ: they add it."""
     saved = asdict(model_config(saved, path))
     expected = {k: tuple(v) if isinstance(v, list) else v for k, v in expected.items()}
-    defaults = asdict(VPGOConfig())
+    adding = fine_tuning and not saved["camera"]
     differ = [f"{k}: checkpoint {saved.get(k)!r} vs run {expected.get(k)!r}"
               for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k)
-              and not (fine_tuning and k in ADDED_BY_FINE_TUNING and saved.get(k) == defaults[k])]
+              and not (adding and k in ADDED_BY_FINE_TUNING)]
     if differ:
         raise CheckpointError(f"{path}: made for another model config ({'; '.join(differ)})")
 
 
 def load_fine_tuned(path: str | Path, model: VPGO, weights: dict) -> None:
     """``weights`` (from ``path``) into ``model``; only the weights that fine-tuning adds
-    (``ADDED_BY_FINE_TUNING``) may be missing, and they keep their zero start."""
+    (``ADDED_BY_FINE_TUNING``) may be missing, and they keep their initial values."""
     added = tuple(prefix for prefixes in ADDED_BY_FINE_TUNING.values() for prefix in prefixes)
     missing, unexpected = model.load_state_dict(weights, strict=False)
     missing = [k for k in missing if not k.startswith(added)]

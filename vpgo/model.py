@@ -5,10 +5,11 @@ map. At each step t the predictor ConvLSTM sees the encoding of x_{t-1}, the act
 a_{t-1} (one dense layer reshaped to 3x4), the latent z_t and optionally the robot
 state, and the decoder (mirroring the encoder, with skip connections from the last
 context frame) outputs x_t through a sigmoid. With a ``camera`` (the training data's, at the image
-size), the decoder also gets the last context frame's skip features moved along the gripper's
-commanded path (:mod:`vpgo.carry`) and windowed around where a held object now is, through
-zero-started convolutions and a gate read from the predictor's state (is anything held?), so
-that what the gripper carries can be drawn where it goes.
+size), the decoder's skip features of the last context frame are, around where a held
+object now is, replaced by those features moved along the gripper's commanded path
+(:mod:`vpgo.carry`), times a gate read from the predictor's state (is anything held?), so
+that the decoder draws what the gripper carries where it goes, as it draws the still scene
+from the skips.
 
 z_t is spatial: (z_channels, 3, 4). The posterior q(z_t | x_{0:t}) is a ConvLSTM over
 the encodings of x_t and a_{t-1}; the learned prior p(z_t | x_{0:t-1}) a ConvLSTM
@@ -34,6 +35,7 @@ ENCODERS = {
 }
 VGG_CHANNELS = (64, 128, 256, 512)
 CONTEXT_FRAMES = 2  # the paper's: predictions start from two true frames
+HELD_PRIOR = 0.94  # the held gate's starting logit: 72 % of the collection's grasps hold their object
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,7 @@ class VPGOConfig:
     # The fixed camera of the training data (vpgo.carry.camera_numbers: 16 numbers, pixels at
     # image_size, metres, world frame); empty: no carry path.
     camera: tuple[float, ...] = ()
-    carry_radius: float = 3.0  # pixels at image_size: the window's standard deviation around the carry point
+    carry_radius: float = 2.5  # pixels at image_size: the window's standard deviation around the carry point
 
     def __post_init__(self):
         if self.encoder not in ENCODERS:
@@ -118,9 +120,9 @@ class Decoder(nn.Module):
     is linear, so it is computed as the sum of its part over the upsampled features and its
     part over the skips (:meth:`skip_terms`), which a rollout computes once for every step
     that reuses the same skips, instead of concatenating them again at each step. With the
-    carry path, each first convolution also gets ``carry``'s convolution of the carried skip
-    features, times ``held``'s gate; both start at zero weight, so weights trained without it
-    fine-tune from their own predictions.
+    carry path, the skip part also sees the change that carrying makes to the skips (the
+    moved features in place of the still ones around the carry point), times the ``held``
+    gate: the same weights draw the carried object as draw the still scene.
     """
 
     def __init__(self, cfg: VPGOConfig, encoder: Encoder, in_channels: int):
@@ -136,12 +138,9 @@ class Decoder(nn.Module):
         self.blocks = nn.ModuleList(blocks)
         self.out = nn.Conv2d(cin, 3, 3, padding=1)
         if cfg.camera:
-            channels = list(reversed(encoder.channels))
-            self.carry = nn.ModuleList(nn.Conv2d(c, c, 3, padding=1) for c in channels)
             self.held = nn.Linear(in_channels * cfg.latent_size[0] * cfg.latent_size[1], 1)
-            for layer in (*self.carry, self.held):
-                nn.init.zeros_(layer.weight)
-                nn.init.zeros_(layer.bias)
+            nn.init.zeros_(self.held.weight)
+            nn.init.constant_(self.held.bias, HELD_PRIOR)
 
     def skip_terms(self, skips: list[torch.Tensor]) -> list[torch.Tensor]:
         """Each block's first convolution applied to its skip features alone (no bias), deepest first."""
@@ -153,8 +152,8 @@ class Decoder(nn.Module):
     def forward(self, h: torch.Tensor, skip_terms: list[torch.Tensor],
                 carried: list[torch.Tensor] | None = None) -> torch.Tensor:
         """The frame (B, 3, H, W) in [0, 1] from predictor features ``h`` (B, C, 3, 4), the
-        skips' :meth:`skip_terms` (batch B or 1) and, with the carry path, the ``carried`` skip
-        features (B, C_l, H_l, W_l), deepest first."""
+        skips' :meth:`skip_terms` (batch B or 1) and, with the carry path, the change
+        ``carried`` makes to the skips (B, C_l, H_l, W_l), deepest first."""
         gate = None if carried is None else torch.sigmoid(self.held(h.flatten(1)))[:, :, None, None]
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
@@ -163,7 +162,7 @@ class Decoder(nn.Module):
             first, norm, activation = block[0]
             x = F.conv2d(h, first.weight[:, :channels], first.bias, padding=1) + term
             if carried is not None:
-                x = x + gate * self.carry[level](carried[level])
+                x = x + gate * F.conv2d(carried[level], first.weight[:, channels:], padding=1)
             h = block[1:](activation(norm(x)))
         return torch.sigmoid(self.out(h))
 
@@ -248,8 +247,9 @@ class VPGO(nn.Module):
         return carry_path(start, actions[:, context - 1:], self.cfg.camera)
 
     def _carried(self, skips: list[torch.Tensor], path: dict | None, index: int) -> list[torch.Tensor] | None:
-        """The last context frame's ``skips`` (batch B or 1, shallowest first) moved along ``path`` to
-        predicted frame ``index`` and windowed at the carry point, deepest first; None without a path."""
+        """The change to the last context frame's ``skips`` (batch B or 1, shallowest first) that
+        carrying makes at predicted frame ``index``: around the carry point (a window), the skips
+        moved along ``path`` in place of the still ones; deepest first; None without a path."""
         if path is None:
             return None
         displacement, position = path["displacement"][:, index], path["position"][:, index]
@@ -258,7 +258,7 @@ class VPGO(nn.Module):
         for skip in skips:
             scale = skip.shape[-1] / self.cfg.image_size[1]  # this level's pixels per image pixel
             near = window(position * scale, skip.shape[-2:], max(0.5, self.cfg.carry_radius * scale))
-            carried.append(shift(skip, displacement * scale) * (carrying * near).to(skip.dtype))
+            carried.append((shift(skip, displacement * scale) - skip) * (carrying * near).to(skip.dtype))
         return carried[::-1]
 
     def _predict_frame(self, h_prev, conditioning, z, states):
