@@ -5,10 +5,11 @@
 For each episode's first semantic action whose grasp succeeded, from its last context frame
 (the frame before its first movement) to the episode's end: the true image displacement of
 the grasped object's centre (the simulator's position, projected through the episode's
-camera) against the carry path's (:func:`vpgo.carry.carry_path`: the commanded TCP path
-while the gripper is closed, then the floor-plane point below where it opened). Prints the
-median error in pixels (48x64) at the last frame and over the frames while the object is
-held, beside the error of predicting no motion.
+camera) against the carry path's (:func:`vpgo.carry.carry_path`: the TCP's path while the
+gripper is closed, lagging the commanded one by ``--lag``, less a lifted object's ``--sag``,
+then the floor-plane point below where it opened). Prints the median error in pixels (48x64)
+at the last frame and over the frames while the object is held, beside the error of
+predicting no motion. ``--lag`` and ``--sag`` are chosen on the train split; report the test split.
 """
 
 from __future__ import annotations
@@ -24,12 +25,12 @@ from benchmarks.machine import invocation
 from collect.dataset import EpisodeDataset
 from collect.episode_file import open_episode, read_camera
 from collect.files import recorded_path
-from vpgo.carry import camera_numbers, carry_path, project
+from vpgo.carry import LAG, SAG, camera_numbers, carry_path, project
 
 CONTEXT = 2
 
 
-def episode_errors(path: Path, start: int, image_size: tuple[int, int]) -> dict | None:
+def episode_errors(path: Path, start: int, image_size: tuple[int, int], lag: float, sag: float) -> dict | None:
     """Pixel errors of one episode's action window starting at frame ``start``; None unless its
     first grasp succeeded."""
     with open_episode(path) as f:
@@ -43,7 +44,7 @@ def episode_errors(path: Path, start: int, image_size: tuple[int, int]) -> dict 
     carried = int((objects - objects[0]).norm(dim=-1).amax(0).argmax())
     truth = project(objects[:, carried], camera)
     true_shift = truth[1:] - truth[0]  # (T, 2): after each action
-    path_ = carry_path(states[:1, :3], actions[None], camera)
+    path_ = carry_path(states[:1, :3], actions[None], camera, lag, sag)
     error = (path_["displacement"][0] - true_shift).norm(dim=-1)
     still = true_shift.norm(dim=-1)
     closed = actions[:, -1] > 0.99
@@ -57,18 +58,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", nargs="+", required=True, help="episode directories or files (ours)")
     parser.add_argument("--split", default="test", choices=("train", "val", "test", "all"))
+    parser.add_argument("--lag", type=float, default=LAG, help="fraction of its gap the TCP closes per step")
+    parser.add_argument("--sag", type=float, default=SAG, help="m a lifted object hangs below its grasp")
+    parser.add_argument("--windows", type=int, default=None, help="at most this many episodes (the first)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     windows = EpisodeDataset(args.data, args.split, CONTEXT, 10, starts="action")
     first = {}
     for episode, start in windows.windows:  # the first action window of each episode
         first.setdefault(episode, start)
+    first = dict(list(first.items())[: args.windows])
     rows = [r for episode, start in first.items()
-            if (r := episode_errors(windows.episodes[episode].path, start, windows.image_size)) is not None]
+            if (r := episode_errors(windows.episodes[episode].path, start, windows.image_size, args.lag, args.sag))
+            is not None]
     if not rows:
         parser.error(f"--data {' '.join(args.data)} --split {args.split}: no episode with a successful grasp")
     median = {key: float(np.median([r[key] for r in rows])) for key in rows[0] if key.endswith("_px")}
-    result = {"episodes_with_successful_grasps": len(rows), "episodes": len(first), "median": median,
+    result = {"episodes_with_successful_grasps": len(rows), "episodes": len(first), "lag": args.lag, "sag": args.sag,
+              "median": median,
               "data": [recorded_path(d) for d in args.data], "split": args.split, "command": invocation(),
               "rows": rows}
     print(f"{len(rows)} of {len(first)} {args.split} episodes grasped their object. Median over them (pixels at "

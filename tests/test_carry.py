@@ -7,7 +7,7 @@ import torch
 
 from sim import PandaHeapEnv
 from sim.camera import CameraIntrinsics
-from vpgo.carry import camera_numbers, carry_path, carry_points, project, shift, window
+from vpgo.carry import camera_numbers, carry_path, carry_points, project, shift, tcp_path, window
 from vpgo.model import CONFIGS, VPGO
 
 
@@ -60,7 +60,7 @@ def grasp_and_move_actions(closed_steps: int = 6) -> torch.Tensor:
 
 def test_the_carry_point_waits_at_the_grasp_follows_the_closed_gripper_and_drops_below_its_release():
     start = torch.tensor([[0.5, 0.0, 0.2]])
-    point, grasp, closed = carry_points(start, grasp_and_move_actions())
+    point, grasp, closed = carry_points(start, grasp_and_move_actions(), lag=1.0, sag=0.0)  # the TCP where sent
     assert torch.allclose(grasp, torch.tensor([[0.5, 0.0, 0.14]]))
     assert closed.tolist() == [[False] * 3 + [True] * 10]
     assert torch.allclose(point[0, :5], grasp.expand(5, 3))  # before and while closing: where it will be
@@ -70,11 +70,24 @@ def test_the_carry_point_waits_at_the_grasp_follows_the_closed_gripper_and_drops
     assert torch.allclose(point[0, 10:], torch.tensor([0.5, 0.06, 0.14]).expand(3, 3))
 
 
+def test_the_tcp_lags_its_commanded_path_and_a_lifted_object_sags():
+    start = torch.tensor([[0.5, 0.0, 0.2]])
+    down = torch.tensor([[[0.0, 0.0, -0.02, 0.0, -1.0]] * 4])
+    tcp = tcp_path(start, down, lag=0.5)
+    commanded = 0.2 - 0.02 * torch.arange(1, 5)
+    gaps = tcp[0, :, 2] - commanded  # how far above where it was sent
+    assert gaps[0] == pytest.approx(0.01) and (gaps[1:] > gaps[:-1]).all()  # falling behind, geometrically
+    assert gaps[-1] < 0.02  # by at most one step: 0.02 * 0.5 / 0.5
+    point, grasp, _ = carry_points(start, grasp_and_move_actions(), lag=1.0, sag=0.015)
+    assert point[0, 5, 2] == pytest.approx(0.2 - 0.03 - 0.015)  # lifted 3 cm: the full sag
+    assert point[0, -1, 2] == pytest.approx(grasp[0, 2])  # fallen to the grasp's height, no sag
+
+
 def test_the_carry_path_moves_a_constructed_blob_along_the_projected_path(camera):
     start = torch.tensor([[0.5, 0.0, 0.2]])
     actions = grasp_and_move_actions()
     path = carry_path(start, actions, camera)
-    grasp_pixel = project(torch.tensor([0.5, 0.0, 0.14]), camera)
+    grasp_pixel = project(carry_points(start, actions)[1][0], camera)  # where the object lay
     ys, xs = torch.meshgrid(torch.arange(48.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
     blob = torch.exp(-((xs - grasp_pixel[0]) ** 2 + (ys - grasp_pixel[1]) ** 2) / 2.0)[None, None]  # in context
     moved = shift(blob, path["displacement"][0]) * window(path["position"][0], (48, 64), 3.0)
@@ -101,8 +114,8 @@ def test_a_carry_model_predicts_as_the_model_it_fine_tunes_until_the_gripper_clo
         return model.predict(images[:, :2], actions, 2, states)
 
     changed = (rollout(plain) - rollout(carrying)).abs().flatten(3).amax(3)  # (B, samples, frames)
-    # The gripper closes at frame 3 and lifts from frame 5: until then nothing has moved.
-    assert changed[..., :5].max() < 1e-5 and changed[..., 5:].min() > 1e-3
+    # The gripper closes at frame 3: before, nothing is carried; once lifted (frame 6 on) it shows.
+    assert changed[..., :3].max() < 1e-5 and changed[..., 6:].min() > 1e-3
     with torch.no_grad():
         carrying.decoder.held.bias.fill_(-30.0)  # holds nothing: the model it fine-tunes
     torch.testing.assert_close(rollout(plain), rollout(carrying), atol=1e-6, rtol=0)
@@ -115,7 +128,7 @@ def test_carrying_draws_the_last_context_frames_features_where_the_carry_point_i
     model = VPGO(replace(CONFIGS["tiny"], camera=camera))
     path = model._carry_path(torch.tensor([[[0.5, 0.0, 0.2, 0.0, 0.08]] * 2]), torch.cat(
         [torch.zeros(1, 1, 5), grasp_and_move_actions()], 1), 2)
-    grasp_pixel = project(torch.tensor([0.5, 0.0, 0.14]), camera)
+    grasp_pixel = project(carry_points(torch.tensor([[0.5, 0.0, 0.2]]), grasp_and_move_actions())[1][0], camera)
     ys, xs = torch.meshgrid(torch.arange(48.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
     blob = torch.exp(-((xs - grasp_pixel[0]) ** 2 + (ys - grasp_pixel[1]) ** 2) / 2.0)[None, None]
     last = len(path["position"][0]) - 1

@@ -3,11 +3,13 @@
 The robot knows where it sends its gripper, and the camera is fixed and calibrated, so the
 carried object's image motion need not be learned from pixels (robot-aware foresight, after
 Hu et al. 2022). From the TCP position at the last context frame and the commanded
-displacements after it, the carry point is: where the gripper first closes, until it
-closes; the TCP while it stays closed; and after it opens, the point on the grasp's height
-below where it opened (the object falls there). Its projection gives, per predicted frame,
-where a held object is now and how far it is from where it lay in the last context frame.
-Whether anything is held is not known here: the model decides that.
+displacements after it, the TCP's path is estimated (it closes a fraction ``lag`` of its gap
+to the commanded pose per step), and the carry point is: where the gripper first closes,
+until it closes; the TCP while it stays closed, less the ``sag`` of a lifted object below
+the fingers; and after it opens, the point on the grasp's height below where it opened (the
+object falls there). Its projection gives, per predicted frame, where a held object is now
+and how far it is from where it lay in the last context frame. Whether anything is held is
+not known here: the model decides that.
 """
 
 from __future__ import annotations
@@ -16,6 +18,11 @@ import numpy as np
 import torch
 
 CLOSED = 0.99  # a gripper command above this closes the fingers (collect.hierarchy's CLOSED is 1)
+# The simulator's TCP closes this fraction of its gap to the commanded pose per step, and a
+# lifted object hangs this far (m) lower in the fingers than it was grasped: chosen on the
+# train split of the first 1521 episodes by benchmarks.carry_geometry (median image error
+# while held 3.3 px without either, 2.0 px with them).
+LAG, SAG = 0.6, 0.015
 
 
 def camera_numbers(intrinsics, position: np.ndarray, rotation: np.ndarray) -> tuple[float, ...]:
@@ -36,12 +43,24 @@ def project(points: torch.Tensor, camera: tuple[float, ...]) -> torch.Tensor:
     return torch.stack([local[..., 0] / depth * fx + cx, -local[..., 1] / depth * fy + cy], -1)
 
 
-def carry_points(start: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def tcp_path(start: torch.Tensor, actions: torch.Tensor, lag: float = LAG) -> torch.Tensor:
+    """The TCP (B, T, 3; m) after each of ``actions`` (B, T, A) from ``start`` (B, 3): each step it
+    closes the fraction ``lag`` of its gap to the commanded position (1: it is where it was sent)."""
+    commanded = start[:, None, :3] + actions[..., :3].cumsum(1)
+    tcp, steps = start[:, :3], []
+    for target in commanded.unbind(1):
+        tcp = tcp + lag * (target - tcp)
+        steps.append(tcp)
+    return torch.stack(steps, 1)
+
+
+def carry_points(start: torch.Tensor, actions: torch.Tensor, lag: float = LAG,
+                 sag: float = SAG) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The carry point (B, T, 3; m, world) after each of ``actions`` (B, T, A; unscaled, their first
     three entries the TCP displacement in m, their last the gripper command) from the TCP at
     ``start`` (B, 3); where the gripper first closes (B, 3); and whether it has closed by each
     step (B, T; bool). Before it closes the carry point is where it will close."""
-    tcp = start[:, None, :3] + actions[..., :3].cumsum(1)
+    tcp = tcp_path(start, actions, lag)
     closed = actions[..., -1] > CLOSED
     has_closed = closed.cumsum(1) > 0
     released = (has_closed & ~closed).cumsum(1) > 0
@@ -49,16 +68,19 @@ def carry_points(start: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tens
     grasp = tcp[rows, closed.int().argmax(1)]  # the first closed step (step 0 if none: unused then)
     opened = tcp[rows, (has_closed & ~closed).int().argmax(1)]
     dropped = torch.cat([opened[:, :2], grasp[:, 2:]], -1)  # fallen to the grasp's height
-    point = torch.where(released[..., None], dropped[:, None], torch.where(has_closed[..., None], tcp, grasp[:, None]))
+    lifted = (tcp[..., 2:] - grasp[:, None, 2:]).clamp(0, sag)  # the sag grows as it is lifted
+    held = tcp - torch.cat([torch.zeros_like(tcp[..., :2]), lifted], -1)
+    point = torch.where(released[..., None], dropped[:, None], torch.where(has_closed[..., None], held, grasp[:, None]))
     return point, grasp, has_closed
 
 
-def carry_path(start: torch.Tensor, actions: torch.Tensor, camera: tuple[float, ...]) -> dict[str, torch.Tensor]:
+def carry_path(start: torch.Tensor, actions: torch.Tensor, camera: tuple[float, ...], lag: float = LAG,
+               sag: float = SAG) -> dict[str, torch.Tensor]:
     """The carried object's image path (pixels at the camera's image size) after each of ``actions``
     from the TCP at ``start`` (see :func:`carry_points`): ``position`` (B, T, 2; x, y), where it
     is; ``displacement`` (B, T, 2), from where it lay at the last context frame; ``carrying``
     (B, T), 1 once the gripper has closed, else 0."""
-    point, grasp, has_closed = carry_points(start.float(), actions.float())
+    point, grasp, has_closed = carry_points(start.float(), actions.float(), lag, sag)
     position = project(point, camera)
     return {"position": position, "displacement": position - project(grasp, camera)[:, None],
             "carrying": has_closed.float()}

@@ -79,7 +79,7 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
 # What fine-tuning may add to a checkpoint's model: the carry path, its config fields and the
 # weights that come with it, which keep their initial values (the other fields must stay as
 # they were).
-ADDED_BY_FINE_TUNING = {"camera": ("decoder.held.",), "carry_radius": ()}
+ADDED_BY_FINE_TUNING = {"camera": ("decoder.held.",), "carry_radius": (), "carry_lag": (), "carry_sag": ()}
 
 
 def check_same_config(path: str | Path, saved: dict, expected: dict, fine_tuning: bool = False) -> None:

@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vpgo.carry import carry_path, shift, window
+from vpgo.carry import LAG, SAG, carry_path, shift, window
 
 # Convolutions per VGG block (channels 64, 128, 256, 512 at width 1) up to the named layer.
 ENCODERS = {
@@ -59,6 +59,8 @@ class VPGOConfig:
     # image_size, metres, world frame); empty: no carry path.
     camera: tuple[float, ...] = ()
     carry_radius: float = 2.5  # pixels at image_size: the window's standard deviation around the carry point
+    carry_lag: float = LAG  # fraction of its gap to the commanded pose the TCP closes per step (vpgo.carry)
+    carry_sag: float = SAG  # m a lifted object hangs below where it was grasped (vpgo.carry)
 
     def __post_init__(self):
         if self.encoder not in ENCODERS:
@@ -244,7 +246,7 @@ class VPGO(nn.Module):
         if states is None:
             raise ValueError("this model carries along the gripper's path: give it the context states (B, c, S)")
         start = states[:, context - 1, :3].expand(len(actions), -1)
-        return carry_path(start, actions[:, context - 1:], self.cfg.camera)
+        return carry_path(start, actions[:, context - 1:], self.cfg.camera, self.cfg.carry_lag, self.cfg.carry_sag)
 
     def _carried(self, skips: list[torch.Tensor], path: dict | None, index: int) -> list[torch.Tensor] | None:
         """The change to the last context frame's ``skips`` (batch B or 1, shallowest first) that
