@@ -27,7 +27,7 @@ from collect.hierarchy import Movement, perform
 from planner.cost import goal_cost
 from planner.goals import start_episode
 from planner.optim import ICEM, CEMConfig, ICEMConfig, cem
-from planner.predictor import Imagination
+from planner.predictor import Imagination, check_model_camera
 from planner.proposals import difference_mask
 from planner.semantic import SemanticPlan, SemanticPlanner, SemanticPlannerConfig
 from sim.env import PandaHeapEnv
@@ -122,6 +122,9 @@ class VisualMPC:
 
     def run(self, seed: int) -> Trajectory:
         frames, actions = start_episode(self.env, seed)
+        if hasattr(self.model, "cfg"):  # the camera is placed at reset
+            check_model_camera(self.model, self.env.camera_intrinsics(*self.model.cfg.image_size),
+                               *self.env.camera_pose(), "the model")
         trajectory = Trajectory(frames, actions, [None, None], [observed_cost(f, self.goal, self.cfg) for f in frames])
         rng = np.random.default_rng(seed)
         torch.manual_seed(seed)  # the model's latent samples

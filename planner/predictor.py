@@ -41,6 +41,20 @@ def check_model_fits(model, image_size: tuple[int, int], action_dim: int, source
         raise ModelMismatch(f"{source}: needs robot-state inputs at every step, which planned futures do not have")
 
 
+def check_model_camera(model, intrinsics, position: np.ndarray, rotation: np.ndarray, source: str) -> None:
+    """A model with the carry path projects the gripper's path through the camera it was trained
+    with (``VPGOConfig.camera``); the environment's camera (``intrinsics`` at the model's image
+    size, world-frame ``position`` in m and ``rotation``) must be that one."""
+    from vpgo.carry import camera_numbers
+
+    trained = getattr(getattr(model, "cfg", None), "camera", ())
+    if trained and not np.allclose(camera_numbers(intrinsics, position, rotation), trained, atol=1e-3):
+        raise ModelMismatch(f"{source}: carries along the gripper's path through its training camera at "
+                            f"{np.round(trained[4:7], 3).tolist()} (fx {trained[0]:.2f}); the environment's camera "
+                            f"is at {np.round(position, 3).tolist()} (fx {intrinsics.fx:.2f}); use a model trained "
+                            "with this camera")
+
+
 @dataclass
 class Imagination:
     """Predicts futures of candidate action sequences from the observed history."""

@@ -250,6 +250,25 @@ def test_bad_goal_images_are_refused_clearly(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_carry_model_is_refused_by_an_environment_with_another_camera():
+    from planner.predictor import check_model_camera
+    from vpgo.carry import camera_numbers
+    from vpgo.model import VPGO
+
+    env = PandaHeapEnv()
+    try:
+        env.reset(seed=0)
+        k, position, rotation = env.camera_intrinsics(48, 64), *env.camera_pose()
+        camera = camera_numbers(k, position, rotation)
+        check_model_camera(VPGO(replace(CONFIGS["tiny"], camera=camera)), k, position, rotation, "own.pt")
+        moved = VPGO(replace(CONFIGS["tiny"], camera=(*camera[:4], camera[4] + 0.05, *camera[5:])))
+        with pytest.raises(ModelMismatch, match="training camera at .*; the environment's camera is at"):
+            VisualMPC(env, moved, np.zeros((48, 64, 3), np.uint8), MPCConfig(precision="fp32")).run(seed=0)
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
 def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
     from vpgo.checkpoint import model_from_checkpoint
 
