@@ -249,7 +249,6 @@ def test_bad_goal_images_are_refused_clearly(tmp_path):
         assert read_goal_image(tmp_path / "big.png", (48, 64)).shape == (48, 64, 3)
 
 
-@pytest.mark.slow
 def test_a_carry_model_is_refused_by_an_environment_with_another_camera():
     from planner.predictor import check_model_camera
     from vpgo.carry import camera_numbers
