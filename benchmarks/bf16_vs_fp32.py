@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from benchmarks.machine import invocation, machine
+from benchmarks.machine import invocation, machine_record
 from vpgo.metrics import psnr
 from vpgo.model import CONFIGS, VPGO
 
@@ -75,7 +75,7 @@ def main() -> None:
               f"bf16 {r['bf16_seconds_per_step']:.2f} s/step, bf16 {r['bf16_speedup']:.2f}x faster; loss differs "
               f"{r['loss_relative_difference']:.1e}, grad norm {r['grad_norm_relative_difference']:.1e} (relative), "
               f"predictions {r['prediction_psnr_bf16_vs_fp32_db']:.1f} dB apart")
-    result = {"rows": rows, "machine": machine(), "threads": torch.get_num_threads(),
+    result = {"rows": rows, "machine": machine_record(), "threads": torch.get_num_threads(),
               "command": invocation()}
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))
