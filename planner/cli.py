@@ -25,7 +25,8 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=None,
                         help="candidates per iteration (cem/icem samples, semantic candidates)")
     parser.add_argument("--iterations", type=int, default=None, help="optimiser iterations per replanning")
-    parser.add_argument("--model-samples", type=int, default=1, help="model samples averaged per candidate")
+    parser.add_argument("--model-samples", type=int, default=MPCConfig.samples,
+                        help="model samples averaged per candidate")
     parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
     parser.add_argument("--proposals", choices=PROPOSALS, default=MPCConfig().semantic.proposals,

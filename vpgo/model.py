@@ -272,7 +272,7 @@ class VPGO(nn.Module):
         return x, new_states
 
     def forward(self, images: torch.Tensor, actions: torch.Tensor, states: torch.Tensor | None = None,
-                context: int = 2, own_frames: float = 0.0) -> dict[str, torch.Tensor]:
+                context: int = CONTEXT_FRAMES, own_frames: float = 0.0) -> dict[str, torch.Tensor]:
         """Pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A), states (B, T, S).
 
         Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, and ``kl``
