@@ -1,4 +1,3 @@
-import pytest
 """The model, goal and sequences that ship with the package (made by scripts/train_default_model.sh)."""
 
 import json
@@ -6,6 +5,7 @@ from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
+import pytest
 import torch
 
 from collect.dataset import EpisodeDataset
@@ -28,11 +28,12 @@ def test_shipped_model_is_small_weights_only_and_follows_its_actions():
     assert len(windows) == 4
     images = torch.stack([w["images"] for w in windows])
     actions = torch.stack([w["actions"] for w in windows])
+    states = torch.stack([w["states"] for w in windows])[:, :2]  # where the gripper is: the carry path reads it
     future = images[:, 2:]
 
     def score(actions: torch.Tensor) -> float:
         torch.manual_seed(0)
-        return psnr(model.predict(images[:, :2], actions, 1)[:, 0], future).mean().item()
+        return psnr(model.predict(images[:, :2], actions, 1, states)[:, 0], future).mean().item()
 
     # Its own actions predict the episodes better than another episode's, and better than
     # holding the last context frame (measured: 22.9 dB against 17.2 and 19.3).
@@ -76,11 +77,12 @@ def test_shipped_model_predicts_the_example_goal_better_than_no_change():
     env = PandaHeapEnv()
     frames, actions = start_episode(env, goal["seed"])
     movements = elementary_movements(env, SemanticAction.from_json(goal["action"]))
+    tcp = env.ee_state()
     env.close()
     torch.manual_seed(0)
     imagination = Imagination(model_from_checkpoint(DEFAULT_CHECKPOINT).eval(), CONTEXT_FRAMES, 4, 1.0,
                               resolve_precision("fp32", "cpu"), torch.device("cpu"))
-    final = imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch([movements]))[0, :, -1]
+    final = imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch([movements]), tcp)[0, :, -1]
     start = torch.from_numpy(frames[-1]).permute(2, 0, 1).float()[None] / 255
     predicted, unchanged = psnr(final, goal_image.expand_as(final)).mean().item(), psnr(start, goal_image).item()
     assert predicted > unchanged + 0.5, (predicted, unchanged)
