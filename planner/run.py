@@ -20,7 +20,8 @@ from vpgo.model import CONTEXT_FRAMES
 def load_planning_model(checkpoint: str | Path | None, device: str, image_size, action_dim: int = 5):
     """VP-GO from ``checkpoint`` (default: the shipped model) on ``device`` (auto | cpu | cuda),
     checked against the environment; also its path and the context it was trained with.
-    Channels-last weights: a plan took 2.5 s instead of 3.2 on an AVX2 CPU (benchmarks.plan_time)."""
+    Channels-last weights: a batch of 32 whole-action rollouts took 2.4-2.6 s instead of 3.3
+    on a 2-core AVX2 CPU (docs/results/plan_time.md)."""
     from vpgo.checkpoint import load_checkpoint, model_from_checkpoint, resolve_checkpoint
 
     path = resolve_checkpoint(checkpoint)
