@@ -73,19 +73,21 @@ def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConf
             action = perturbed_action(action, goal["seed"], parts=(part,) if part else PERTURBED_PARTS)
         start_episode(env, goal["seed"])
         frames = run_semantic_action(env, action)
-        plan_seconds, rollouts, steps, after_actions = [], [], len(frames), []
+        plan_seconds, rollouts, steps, after_actions, stop_reason = [], [], len(frames), [], "scripted"
     else:
         image = read_goal_image(goal_path, env.config.image_size)
         trajectory = VisualMPC(env, model, image, cfg, observe=lambda: judge(env, goal)).run(goal["seed"])
         plan_seconds, rollouts, steps = trajectory.plan_seconds, trajectory.rollouts, len(trajectory.actions) - 1
         after_actions = [{"differing_pixels": a["differing_pixels_after"],
+                          **{k: a[k] for k in ("predicted_cost", "observed_cost_before")},
                           **{k: a["observed"][k] for k in ("success", "moved_object_error", "max_other_error")}}
                          for a in trajectory.semantic_actions if "observed" in a]
+        stop_reason = trajectory.stop_reason
     verdict = judge(env, goal)
     return {"planner": planner, "seed": goal["seed"], "success": verdict["success"],
             "moved_object_error": verdict["moved_object_error"], "max_other_error": verdict["max_other_error"],
             "steps": steps, "plan_seconds": plan_seconds, "rollouts": rollouts, "after_actions": after_actions,
-            "wall_seconds": time.perf_counter() - started}
+            "stop_reason": stop_reason, "wall_seconds": time.perf_counter() - started}
 
 
 def optimiser_budgets(env, model, goal_path: Path, goal: dict, cfg: MPCConfig, budgets: list[int]) -> list[dict]:

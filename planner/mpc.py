@@ -227,6 +227,7 @@ class VisualMPC:
         trajectory.plan_seconds.append(result.seconds)
         trajectory.rollouts.append(result.rollouts)
         trajectory.semantic_actions.append({**result.action.to_json(), "predicted_cost": result.cost,
+                                            "observed_cost_before": trajectory.costs[-1],
                                             "costs_per_iteration": result.costs_per_iteration})
         predicted = [] if result.predicted is None else [_uint8(p) for p in result.predicted]
         first = len(trajectory.actions)

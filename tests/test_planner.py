@@ -431,3 +431,18 @@ def test_the_ranking_probe_varies_only_the_part_it_names(goal_task, tiny_checkpo
     with pytest.raises(ValueError, match="other parameters"):
         probe_task(env, model, *goal_task, cfg, vary="grasp", known=moved)
     env.close()
+
+
+def test_stop_rule_replays_the_stop_from_a_run_without_it():
+    from benchmarks.stop_rule import stopped_outcome
+
+    def action(success, predicted, observed):
+        return {"success": success, "predicted_cost": predicted, "observed_cost_before": observed}
+
+    # First action reached the goal; the second (predicted no better than the scene) undid it.
+    row = {"success": False, "after_actions": [action(True, 0.02, 0.05), action(False, 0.011, 0.01)]}
+    assert stopped_outcome(row, 1.0) == (True, 1)
+    assert stopped_outcome(row, 1.2) == (False, 2)  # the looser stop lets the second action run
+    assert stopped_outcome(row, float("inf")) == (False, 2)
+    # The first action is always taken, whatever it predicts.
+    assert stopped_outcome({"success": True, "after_actions": [action(True, 9.0, 0.01)]}, 1.0) == (True, 1)

@@ -1,0 +1,50 @@
+"""What the predicted-gain stop would have done, read from one benchmark run without it.
+
+    python -m benchmarks.stop_rule RUN/results.jsonl [--ratios 0.8,1,1.2,1.5,2,inf]
+
+RUN is ``benchmarks.visual_mpc --no-require-predicted-gain``: every semantic action is
+judged on simulator truth and kept with its plan's predicted cost and the observed cost
+of the frame it was planned from. The stop with ratio r ends a run before action k >= 2
+when predicted >= r x observed (``MPCConfig.require_predicted_gain`` is r = 1). A plan does
+not depend on whether the stop was tested, so the run's first k - 1 actions are what the
+stopped run would have done: each ratio's success is read off without rerunning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def stopped_outcome(row: dict, ratio: float) -> tuple[bool, int]:
+    """(success, actions taken) of ``row``'s run had it stopped at ``ratio``."""
+    actions = row["after_actions"]
+    for k in range(1, len(actions)):
+        if actions[k]["predicted_cost"] >= ratio * actions[k]["observed_cost_before"]:
+            return actions[k - 1]["success"], k
+    return row["success"], len(actions)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("results", type=Path, help="results.jsonl of a run with --no-require-predicted-gain")
+    parser.add_argument("--ratios", default="0.8,0.9,1,1.1,1.2,1.5,2,inf")
+    parser.add_argument("--planner", default="semantic")
+    args = parser.parse_args()
+    rows = [json.loads(line) for line in args.results.read_text().splitlines() if line.strip()]
+    rows = [r for r in rows if r["planner"] == args.planner and r["after_actions"]]
+    if not rows:
+        raise SystemExit(f"{args.results}: no {args.planner} rows with judged actions")
+    if "predicted_cost" not in rows[0]["after_actions"][0]:
+        raise SystemExit(f"{args.results}: rows lack predicted_cost (made before this benchmark recorded it)")
+    print(f"{len(rows)} {args.planner} runs of {args.results}")
+    print("| ratio | success | actions (mean) |\n|---|---|---|")
+    for ratio in map(float, args.ratios.split(",")):
+        outcomes = [stopped_outcome(r, ratio) for r in rows]
+        wins = sum(s for s, _ in outcomes)
+        print(f"| {ratio:g} | {wins}/{len(rows)} | {sum(n for _, n in outcomes) / len(rows):.2f} |")
+
+
+if __name__ == "__main__":
+    main()
