@@ -9,6 +9,5 @@
 #SBATCH --time=01:00:00
 #SBATCH --output=logs/collect_%A_%a.out
 set -euo pipefail
-export MUJOCO_GL=egl
 collect-episodes --n 5000 --out "${DATA:-$SCRATCH/pandagrasp}" --seed 0 \
     --shard "${SLURM_ARRAY_TASK_ID}/${SLURM_ARRAY_TASK_COUNT}" --workers "${SLURM_CPUS_PER_TASK}" --quiet
