@@ -175,7 +175,8 @@ def main() -> None:
                       icem=replace(cfg.icem, samples=args.sequence_samples))
     seeds = list(range(args.first_seed, args.first_seed + args.tasks))
     tasks = goals(env, out, seeds)
-    planners = [p for p in args.planners.split(",") if p] + ["random", "oracle", "oracle-perturbed"]
+    named = [p for p in args.planners.split(",") if p]
+    planners = list(dict.fromkeys(named + ["random", "oracle", "oracle-perturbed"]))  # a baseline named runs once
     limits = {"cem": args.sequence_tasks, "icem": args.sequence_tasks, "random": args.random_tasks}
     jobs = [(p, s) for p in planners for s in seeds if limits.get(p) is None or s < seeds[0] + limits[p]]
     rows = []

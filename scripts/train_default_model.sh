@@ -2,7 +2,7 @@
 # Reproduce the shipped default model (vpgo/weights/vpgo_small_grasp.pt) from scratch,
 # and the example sequences shipped beside it. See docs/model-card.md. On 2 cores: the
 # collection about 75 min alone, stage 1 about 10 min, stage 2 about 60 min (4.5 s per step
-# at 43 frames with scheduled sampling), stage 3 about 45 min.
+# at 43 frames with scheduled sampling), stage 3 about 45 min, stage 4 about 50 min.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 OUT=${OUT:-outputs/default_model}
@@ -34,7 +34,16 @@ OUT=${OUT:-outputs/default_model}
     --horizon 43 --curriculum 0 --own-frames 0.9 --own-frames-ramp 0 \
     --change-weight 4 --free-bits 1 --precision auto --batch-size 8 --steps 600 --min-lr 1e-4 \
     --checkpoint-every 50 --val-every 250 --cache --out "$OUT/stage3"
-"$BIN/python" -m vpgo.export "$OUT/stage3/final.pt" vpgo/weights/vpgo_small_grasp.pt
+# Stage 4, on the first 1555 episodes: the carry path (--carry) added to stage 3's weights;
+# the own frame fed back with probability 0.9, ramped from teacher forcing over 300 steps, so
+# that the frames the carry path moves first show the object where it is; lr 3e-4 warmed up
+# over 200 steps, cosine-decayed to 1e-5. About 50 min on 2 cores in fp32.
+mkdir -p "$OUT/grasp1555" && ln -sf ../grasp/episode_00{0000..1554}.hdf5 "$OUT/grasp1555/"
+"$BIN/train-vpgo" --data "$OUT/grasp1555" --config small --init "$OUT/stage3/final.pt" \
+    --carry --windows action --horizon 43 --curriculum 0 --own-frames 0.9 --own-frames-ramp 300 \
+    --change-weight 4 --free-bits 1 --precision auto --batch-size 8 --steps 600 --lr 3e-4 --min-lr 1e-5 \
+    --checkpoint-every 50 --val-every 200 --val-windows 32 --cache --out "$OUT/stage4"
+"$BIN/python" -m vpgo.export "$OUT/stage4/final.pt" vpgo/weights/vpgo_small_grasp.pt
 mkdir -p examples/sequences
 for name in episode_000043 episode_000048 episode_000068 episode_000071; do  # test split: never trained on
     cp "$OUT/grasp/$name.hdf5" examples/sequences/
