@@ -92,8 +92,8 @@ def experiments() -> list[str]:
     return parts
 
 
-# The closed-loop runs the headline reports: (folder, which seeds, whether settings were chosen on them)
-PLANNING_RUNS = (("visual_mpc", "1000-1019, settings chosen on them (with the stage-3 model)"),
+# The closed-loop runs the headline reports: (folder, its seeds and which model, where not the shipped one)
+PLANNING_RUNS = (("visual_mpc", "1000-1019, settings chosen on them with the stage-3 model"),
                  ("visual_mpc/heldout_seeds", "1020-1039, the stage-3 model"),
                  ("visual_mpc/heldout_2000", "2000-2039, never used to choose"))
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
