@@ -1,13 +1,13 @@
-"""What the predicted-gain stop would have done, read from one benchmark run without it.
+"""What a predicted-gain stop would have done, read from one benchmark run.
 
     python -m benchmarks.stop_rule RUN/results.jsonl [--ratios 0.8,1,1.2,1.5,2,inf]
 
-RUN is ``benchmarks.visual_mpc --no-require-predicted-gain``: every semantic action is
-judged on simulator truth and kept with its plan's predicted cost and the observed cost
-of the frame it was planned from. The stop with ratio r ends a run before action k >= 2
-when predicted >= r x observed (``MPCConfig.require_predicted_gain`` is r = 1). A plan does
-not depend on whether the stop was tested, so the run's first k - 1 actions are what the
-stopped run would have done: each ratio's success is read off without rerunning.
+RUN is ``benchmarks.visual_mpc``: every semantic action is judged on simulator truth and
+kept with its plan's predicted cost and the observed cost of the frame it was planned
+from. The stop with ratio r ends a run before action k >= 2 when predicted >= r x observed
+(the planner had it at r = 1 until the stage-4 model; docs/planning.md says why it went).
+A plan does not depend on whether the stop was tested, so the run's first k - 1 actions are
+what the stopped run would have done: each ratio's success is read off without rerunning.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def stopped_outcome(row: dict, ratio: float) -> tuple[bool, int]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("results", type=Path, help="results.jsonl of a run with --no-require-predicted-gain")
+    parser.add_argument("results", type=Path, help="results.jsonl of a benchmarks.visual_mpc run")
     parser.add_argument("--ratios", default="0.8,0.9,1,1.1,1.2,1.5,2,inf")
     parser.add_argument("--planner", default="semantic")
     args = parser.parse_args()

@@ -35,10 +35,6 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
                         help="semantic: cost per (10 cm)^2 from the goal image's central proposal, in median "
                              "costs; 0 ranks by the model alone")
-    parser.add_argument("--require-predicted-gain", action=argparse.BooleanOptionalAction,
-                        default=MPCConfig.require_predicted_gain,
-                        help="semantic: take a further action only when the best plan's predicted cost beats the "
-                             "current frame's")
     parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost)
     parser.add_argument("--radius", type=float, default=SUCCESS_RADIUS, help="success radius (m)")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=MPCConfig.device)
@@ -54,8 +50,7 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     from vpgo.checkpoint import CheckpointError
 
     cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples,
-                    temperature=args.temperature, precision=args.precision, device=args.device,
-                    require_predicted_gain=args.require_predicted_gain)
+                    temperature=args.temperature, precision=args.precision, device=args.device)
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),

@@ -3,13 +3,9 @@
 ``cem`` and ``icem`` plan ``plan_actions`` actions, each repeated ``repeat`` steps (the
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
 executes its movements, then plans the next from what still differs while the step budget
-lasts, some of the image still differs from the goal (``done_fraction``), the observed
-cost keeps falling (``action_patience``) and, after the first action, the model predicts
-the next plan to end nearer the goal than the scene is now (``require_predicted_gain``:
-a further regrasp more often undoes a reached goal than improves it). The comparison is
-with the observed frame, not with the model's prediction of staying still: a still
-prediction drifts less than a moving one, so that test vetoed the best plan of 3 of 10
-tasks (benchmarks.cost_ranking's). Two baselines use no model:
+lasts, some of the image still differs from the goal (``done_fraction``) and the observed
+cost keeps falling (``action_patience``): the same stops as the no-model baseline, so the
+two differ only in what the model chooses. Two baselines use no model:
 ``proposals`` executes the goal image's most central proposal (see
 :mod:`planner.proposals`), ``random`` acts from the planners' initial action distribution.
 """
@@ -47,10 +43,6 @@ class MPCConfig:
     # ... and when fewer pixels differ from the goal than this fraction of those that differed
     # at the start (benchmarks.goal_reached: the fraction separates reached goals better than a count)
     done_fraction: float = 0.4
-    # ... or when, after the first action (the start is known to differ from the goal), the best
-    # plan's predicted cost is not below the current frame's observed one (semantic with a
-    # model; l1 and l2 costs of the last frame, where both score alike)
-    require_predicted_gain: bool = True  # 13/20 -> 18/20 on benchmarks.visual_mpc's tasks
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
@@ -103,10 +95,6 @@ class VisualMPC:
         with the action (``"observed"``): a benchmark's judge, never read by the planner."""
         if cfg.planner not in PLANNERS:
             raise ValueError(f"--planner must be one of {PLANNERS}, got {cfg.planner!r}")
-        comparable = cfg.cost in ("l1", "l2") and cfg.final_weight == 1  # a plan's cost with a frame's
-        if cfg.planner == "semantic" and cfg.require_predicted_gain and not comparable:
-            raise ValueError("--require-predicted-gain compares the last frame's l1 or l2 cost; got --cost "
-                             f"{cfg.cost} with final_weight {cfg.final_weight} (pass --no-require-predicted-gain)")
         self.env, self.model, self.cfg, self.observe = env, model, cfg, observe
         self.goal_image = goal_image
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
@@ -198,11 +186,6 @@ class VisualMPC:
                 result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng)
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
-                return
-            if self.cfg.planner == "semantic" and self.cfg.require_predicted_gain and trajectory.semantic_actions \
-                    and result.cost >= trajectory.costs[-1]:
-                trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below the current "
-                                          f"frame's {trajectory.costs[-1]:.5f}")
                 return
             if not self._execute_semantic(trajectory, result):
                 trajectory.stop_reason = "step budget used"
