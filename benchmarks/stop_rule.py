@@ -1,13 +1,14 @@
-"""What a predicted-gain stop would have done, read from one benchmark run.
+"""What the predicted-gain stop would have done at other ratios, read from one benchmark run.
 
     python -m benchmarks.stop_rule RUN/results.jsonl [--ratios 0.8,1,1.2,1.5,2,inf]
 
 RUN is ``benchmarks.visual_mpc``: every semantic action is judged on simulator truth and
 kept with its plan's predicted cost and the observed cost of the frame it was planned
 from. The stop with ratio r ends a run before action k >= 2 when predicted >= r x observed
-(the planner had it at r = 1 until the stage-4 model; docs/planning.md says why it went).
-A plan does not depend on whether the stop was tested, so the run's first k - 1 actions are
-what the stopped run would have done: each ratio's success is read off without rerunning.
+(``MPCConfig.predicted_gain_ratio``). A plan does not depend on whether the stop was
+tested, so the run's first k - 1 actions are what the stopped run would have done: each
+ratio's success is read off without rerunning. A run made at ratio r0 stopped where r0 did,
+so it answers exactly for ratios up to r0 only; ``--predicted-gain-ratio inf`` answers for all.
 """
 
 from __future__ import annotations

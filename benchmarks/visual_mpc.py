@@ -154,6 +154,9 @@ def main() -> None:
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
     parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
                         help="the semantic planners' goal-image prior (planner.semantic); 0 ranks by the model alone")
+    parser.add_argument("--predicted-gain-ratio", type=float, default=MPCConfig.predicted_gain_ratio,
+                        help="semantic: after the first action, act only when the best plan's predicted cost is "
+                             "below this times the current frame's observed cost (inf: never stop on it)")
     parser.add_argument("--precision", choices=PRECISIONS[:3], default=MPCConfig.precision,
                         help="of the model's predictions")
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
@@ -164,7 +167,7 @@ def main() -> None:
     env = PandaHeapEnv()
     model, checkpoint, context = load_planning_model(args.checkpoint, MPCConfig.device, env.config.image_size)
     cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost, temperature=args.temperature,
-                    precision=args.precision, context=context)
+                    predicted_gain_ratio=args.predicted_gain_ratio, precision=args.precision, context=context)
     cfg = replace(cfg, semantic=replace(cfg.semantic, prior_weight=args.prior_weight))
     if args.sequence_samples:
         cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),

@@ -35,6 +35,9 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
                         help="semantic: cost per (10 cm)^2 from the goal image's central proposal, in median "
                              "costs; 0 ranks by the model alone")
+    parser.add_argument("--predicted-gain-ratio", type=float, default=MPCConfig.predicted_gain_ratio,
+                        help="semantic: after the first action, act only when the best plan's predicted cost is "
+                             "below this times the current frame's observed cost (inf: never stop on it)")
     parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost)
     parser.add_argument("--radius", type=float, default=SUCCESS_RADIUS, help="success radius (m)")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=MPCConfig.device)
@@ -50,7 +53,8 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     from vpgo.checkpoint import CheckpointError
 
     cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples,
-                    temperature=args.temperature, precision=args.precision, device=args.device)
+                    temperature=args.temperature, precision=args.precision, device=args.device,
+                    predicted_gain_ratio=args.predicted_gain_ratio)
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),

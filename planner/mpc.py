@@ -3,15 +3,20 @@
 ``cem`` and ``icem`` plan ``plan_actions`` actions, each repeated ``repeat`` steps (the
 horizon), execute the first step and replan; ``semantic`` plans one grasp-and-move and
 executes its movements, then plans the next from what still differs while the step budget
-lasts, some of the image still differs from the goal (``done_fraction``) and the observed
-cost keeps falling (``action_patience``): the same stops as the no-model baseline, so the
-two differ only in what the model chooses. Two baselines use no model:
+lasts, some of the image still differs from the goal (``done_fraction``), the observed
+cost keeps falling (``action_patience``) and, after the first action, the model predicts
+the next plan to end clearly nearer the goal than the scene is now (``predicted_gain_ratio``:
+a further regrasp more often undoes a reached goal than improves it). The comparison is
+with the observed frame, not with the model's prediction of staying still: a still
+prediction drifts less than a moving one, so that test vetoed the best plan of 3 of 10
+tasks (benchmarks.cost_ranking's). Two baselines use no model:
 ``proposals`` executes the goal image's most central proposal (see
 :mod:`planner.proposals`), ``random`` acts from the planners' initial action distribution.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,6 +48,12 @@ class MPCConfig:
     # ... and when fewer pixels differ from the goal than this fraction of those that differed
     # at the start (benchmarks.goal_reached: the fraction separates reached goals better than a count)
     done_fraction: float = 0.4
+    # ... or when, after the first action (the start is known to differ from the goal), the best
+    # plan's predicted cost is not below this many times the current frame's observed one
+    # (semantic with a model; l1 and l2 costs of the last frame, where both score alike; inf:
+    # never). 0.8 and 0.9 did best on seeds 1000-1019 and 2000-2039 (16/20 and 31/40; 1: 15 and
+    # 31), replayed by benchmarks.stop_rule from recorded runs (docs/results/visual_mpc/stop_rule/).
+    predicted_gain_ratio: float = 0.8
     plan_actions: int = 5  # distinct actions per plan ...
     repeat: int = 3  # ... each held this many steps: horizon 15
     cost: str = "l2"
@@ -95,6 +106,12 @@ class VisualMPC:
         with the action (``"observed"``): a benchmark's judge, never read by the planner."""
         if cfg.planner not in PLANNERS:
             raise ValueError(f"--planner must be one of {PLANNERS}, got {cfg.planner!r}")
+        comparable = cfg.cost in ("l1", "l2") and cfg.final_weight == 1  # a plan's cost with a frame's
+        if not cfg.predicted_gain_ratio > 0:
+            raise ValueError(f"--predicted-gain-ratio must be above 0 (inf: never stop on it), got {cfg.predicted_gain_ratio}")
+        if cfg.planner == "semantic" and math.isfinite(cfg.predicted_gain_ratio) and not comparable:
+            raise ValueError("--predicted-gain-ratio compares the last frame's l1 or l2 cost; got --cost "
+                             f"{cfg.cost} with final_weight {cfg.final_weight} (pass --predicted-gain-ratio inf)")
         self.env, self.model, self.cfg, self.observe = env, model, cfg, observe
         self.goal_image = goal_image
         self.goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
@@ -186,6 +203,11 @@ class VisualMPC:
                 result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng)
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
+                return
+            ratio = self.cfg.predicted_gain_ratio
+            if self.cfg.planner == "semantic" and trajectory.semantic_actions and result.cost >= ratio * trajectory.costs[-1]:
+                trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below {ratio:g} x the "
+                                          f"current frame's {trajectory.costs[-1]:.5f}")
                 return
             if not self._execute_semantic(trajectory, result):
                 trajectory.stop_reason = "step budget used"

@@ -197,19 +197,26 @@ def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_che
 
 
 @pytest.mark.slow
-def test_a_semantic_run_stops_on_what_it_observes_not_on_what_the_model_predicts(
-        goal_task, tiny_checkpoint, monkeypatch):
+def test_the_predicted_gain_stop_ends_a_run_at_a_plan_predicted_no_better(goal_task, tiny_checkpoint, monkeypatch):
     import planner.mpc
     from vpgo.checkpoint import model_from_checkpoint
 
     monkeypatch.setattr(planner.mpc, "observed_cost", lambda frame, goal, cfg: 0.0)  # every frame looks perfect
     env = PandaHeapEnv()
     cfg = MPCConfig(planner="semantic", semantic=SemanticPlannerConfig(iterations=1, candidates=3, elites=2))
-    trajectory = VisualMPC(env, model_from_checkpoint(tiny_checkpoint), iio.imread(goal_task[0]), cfg).run(1000)
-    # No plan can be predicted below 0, yet the second action is taken: the observed cost decides.
+    model, goal = model_from_checkpoint(tiny_checkpoint), iio.imread(goal_task[0])
+    trajectory = VisualMPC(env, model, goal, cfg).run(1000)
+    # The first action is taken (the start differs from the goal); the next plan cannot beat 0.
+    assert len(trajectory.semantic_actions) == 1 and len(trajectory.actions) > 40
+    assert trajectory.stop_reason.startswith("the best plan's predicted cost")
+    # Without the stop the second action is taken, and the observed cost ends the run.
+    trajectory = VisualMPC(env, model, goal, replace(cfg, predicted_gain_ratio=float("inf"))).run(1000)
     assert len(trajectory.semantic_actions) == 2, trajectory.stop_reason
-    assert all(a["predicted_cost"] > a["observed_cost_before"] for a in trajectory.semantic_actions)
     assert trajectory.stop_reason == "observed cost did not fall for 2 action(s)"
+    with pytest.raises(ValueError, match="l1 or l2"):
+        VisualMPC(env, None, goal, replace(cfg, final_weight=0.5))
+    with pytest.raises(ValueError, match="above 0"):
+        VisualMPC(env, None, goal, replace(cfg, predicted_gain_ratio=0.0))
     env.close()
 
 
