@@ -93,9 +93,10 @@ def experiments() -> list[str]:
 
 
 # The closed-loop runs the headline reports: (folder, its seeds and which model, where not the shipped one)
-PLANNING_RUNS = (("visual_mpc", "1000-1019, settings chosen on them with the stage-3 model"),
-                 ("visual_mpc/heldout_seeds", "1020-1039, the stage-3 model"),
-                 ("visual_mpc/heldout_2000", "2000-2039, never used to choose"))
+PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them"),
+                 ("visual_mpc/heldout_2000", "2000-2039, the stop's ratio chosen on them (run at ratio 1)"),
+                 ("visual_mpc/heldout_3000", "3000-3039, run without the stop, seen before its ratio was chosen"),
+                 ("visual_mpc/heldout_4000", "4000-4039, never used to choose"))
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
 
 
