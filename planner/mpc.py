@@ -108,7 +108,8 @@ class VisualMPC:
             raise ValueError(f"--planner must be one of {PLANNERS}, got {cfg.planner!r}")
         comparable = cfg.cost in ("l1", "l2") and cfg.final_weight == 1  # a plan's cost with a frame's
         if not cfg.predicted_gain_ratio > 0:
-            raise ValueError(f"--predicted-gain-ratio must be above 0 (inf: never stop on it), got {cfg.predicted_gain_ratio}")
+            raise ValueError(f"--predicted-gain-ratio must be above 0 (inf: never stop on it), "
+                             f"got {cfg.predicted_gain_ratio}")
         if cfg.planner == "semantic" and math.isfinite(cfg.predicted_gain_ratio) and not comparable:
             raise ValueError("--predicted-gain-ratio compares the last frame's l1 or l2 cost; got --cost "
                              f"{cfg.cost} with final_weight {cfg.final_weight} (pass --predicted-gain-ratio inf)")
@@ -204,10 +205,10 @@ class VisualMPC:
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
                 return
-            ratio = self.cfg.predicted_gain_ratio
-            if self.cfg.planner == "semantic" and trajectory.semantic_actions and result.cost >= ratio * trajectory.costs[-1]:
-                trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below {ratio:g} x the "
-                                          f"current frame's {trajectory.costs[-1]:.5f}")
+            ratio, now = self.cfg.predicted_gain_ratio, trajectory.costs[-1]
+            if self.cfg.planner == "semantic" and trajectory.semantic_actions and result.cost >= ratio * now:
+                trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below {ratio:g} x "
+                                          f"the current frame's {now:.5f}")
                 return
             if not self._execute_semantic(trajectory, result):
                 trajectory.stop_reason = "step budget used"
