@@ -41,8 +41,9 @@ class SemanticPlannerConfig:
     # Weight of the goal image's prior: each candidate's cost gains this many times the first
     # iteration's median cost per (PRIOR_LENGTH)^2 of squared distance of its grasp and target
     # from the proposals' centre. 0 ranks by the model alone: on benchmarks.cost_ranking's 20
-    # tasks its first-ranked candidate succeeds on 8, with 1 on 14, in closed loop after the
-    # first action on 9 and 15 (docs/results/visual_mpc/goal_prior/).
+    # tasks the stage-3 model's first-ranked candidate succeeds on 8, with 1 on 14, in closed
+    # loop after the first action on 9 and 15 (docs/results/visual_mpc/goal_prior/); the
+    # shipped stage-4 model's on 15 either way (docs/results/cost_ranking/stage4_model/).
     prior_weight: float = 1.0
 
 
