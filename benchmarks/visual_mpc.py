@@ -37,14 +37,13 @@ from tqdm import tqdm
 from benchmarks.machine import invocation, machine as describe_machine, machine_record
 from collect.files import recorded_path
 from collect.hierarchy import SemanticAction
-from planner.cost import COSTS
 from planner.goals import (PERTURBED_PARTS, GoalError, judge, make_goal, perturbed_action, read_goal_image,
                            read_goal_json, run_semantic_action, start_episode)
+from planner.cli import add_planning_flags, planning_config
 from planner.mpc import MPCConfig, VisualMPC
 from planner.optim import ICEM, cem
 from planner.run import load_planning_model
 from sim.env import PandaHeapEnv
-from vpgo.device import PRECISIONS
 
 
 def goals(env: PandaHeapEnv, out: Path, seeds: list[int], skip_unusable: bool = False) -> dict[int, tuple[Path, dict]]:
@@ -148,17 +147,7 @@ def main() -> None:
     parser.add_argument("--random-tasks", type=int, default=None,
                         help="random baseline on the first N tasks only (default: all; each runs the whole step budget)")
     parser.add_argument("--sequence-samples", type=int, default=None, help="cem/icem samples (default 200)")
-    parser.add_argument("--max-steps", type=int, default=MPCConfig.max_steps)
-    parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost, help="the planners' goal cost")
-    parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
-                        help="scale of the model's latent noise; 0 predicts the prior's mean")
-    parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
-                        help="the semantic planners' goal-image prior (planner.semantic); 0 ranks by the model alone")
-    parser.add_argument("--predicted-gain-ratio", type=float, default=MPCConfig.predicted_gain_ratio,
-                        help="semantic: after the first action, act only when the best plan's predicted cost is "
-                             "below this times the current frame's observed cost (inf: never stop on it)")
-    parser.add_argument("--precision", choices=PRECISIONS[:3], default=MPCConfig.precision,
-                        help="of the model's predictions")
+    add_planning_flags(parser)
     parser.add_argument("--optimiser-budgets", default="", help="e.g. 25,50,100,200: iCEM vs CEM at equal cost")
     parser.add_argument("--optimiser-tasks", type=int, default=3)
     args = parser.parse_args()
@@ -166,9 +155,7 @@ def main() -> None:
     out = Path(args.out)
     env = PandaHeapEnv()
     model, checkpoint, context = load_planning_model(args.checkpoint, MPCConfig.device, env.config.image_size)
-    cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost, temperature=args.temperature,
-                    predicted_gain_ratio=args.predicted_gain_ratio, precision=args.precision, context=context)
-    cfg = replace(cfg, semantic=replace(cfg.semantic, prior_weight=args.prior_weight))
+    cfg = planning_config(args, context=context)
     if args.sequence_samples:
         cfg = replace(cfg, cem=replace(cfg.cem, samples=args.sequence_samples),
                       icem=replace(cfg.icem, samples=args.sequence_samples))

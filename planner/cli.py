@@ -15,35 +15,47 @@ from planner.semantic import PROPOSALS
 from vpgo.device import PRECISIONS
 
 
-def run_visual_mpc_main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="run-visual-mpc", description="Visual MPC with VP-GO towards a goal image.")
-    parser.add_argument("--goal", required=True, help="goal image (PNG, RGB); a goal.json beside it enables success")
-    parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped small model)")
-    parser.add_argument("--planner", choices=PLANNERS, default="semantic")
-    parser.add_argument("--seed", type=int, default=None, help="scene seed (default: the goal.json's, else 0)")
+def add_planning_flags(parser: argparse.ArgumentParser) -> None:
+    """The planner settings that every planning command takes (run-visual-mpc, benchmarks.visual_mpc)."""
     parser.add_argument("--max-steps", type=int, default=MPCConfig.max_steps, help="environment steps")
-    parser.add_argument("--samples", type=int, default=None,
-                        help="candidates per iteration (cem/icem samples, semantic candidates)")
-    parser.add_argument("--iterations", type=int, default=None, help="optimiser iterations per replanning")
-    parser.add_argument("--model-samples", type=int, default=MPCConfig.samples,
-                        help="model samples averaged per candidate")
+    parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost, help="the planners' goal cost")
     parser.add_argument("--temperature", type=float, default=MPCConfig.temperature,
                         help="scale of the model's latent noise; 0 predicts the prior's mean")
-    parser.add_argument("--proposals", choices=PROPOSALS, default=MPCConfig().semantic.proposals,
-                        help="semantic: first-iteration grasp points and targets read from the goal image, "
-                             "or uniform")
     parser.add_argument("--prior-weight", type=float, default=MPCConfig().semantic.prior_weight,
                         help="semantic: cost per (10 cm)^2 from the goal image's central proposal, in median "
                              "costs; 0 ranks by the model alone")
     parser.add_argument("--predicted-gain-ratio", type=float, default=MPCConfig.predicted_gain_ratio,
                         help="semantic: after the first action, act only when the best plan's predicted cost is "
                              "below this times the current frame's observed cost (inf: never stop on it)")
-    parser.add_argument("--cost", choices=COSTS, default=MPCConfig.cost)
-    parser.add_argument("--radius", type=float, default=SUCCESS_RADIUS, help="success radius (m)")
-    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=MPCConfig.device)
     parser.add_argument("--precision", choices=PRECISIONS[:3], default=MPCConfig.precision,
                         help="of the model's predictions: auto (bf16 where the hardware computes in it, else "
                              "fp32), fp32 or bf16")
+
+
+def planning_config(args: argparse.Namespace, **values) -> MPCConfig:
+    """The MPCConfig of :func:`add_planning_flags`' parsed flags, with ``values`` (other fields)."""
+    cfg = MPCConfig(max_steps=args.max_steps, cost=args.cost, temperature=args.temperature,
+                    predicted_gain_ratio=args.predicted_gain_ratio, precision=args.precision, **values)
+    return replace(cfg, semantic=replace(cfg.semantic, prior_weight=args.prior_weight))
+
+
+def run_visual_mpc_main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="run-visual-mpc", description="Visual MPC with VP-GO towards a goal image.")
+    parser.add_argument("--goal", required=True, help="goal image (PNG, RGB); a goal.json beside it enables success")
+    parser.add_argument("--checkpoint", default=None, help="VP-GO checkpoint (default: the shipped small model)")
+    parser.add_argument("--planner", choices=PLANNERS, default="semantic")
+    parser.add_argument("--seed", type=int, default=None, help="scene seed (default: the goal.json's, else 0)")
+    add_planning_flags(parser)
+    parser.add_argument("--samples", type=int, default=None,
+                        help="candidates per iteration (cem/icem samples, semantic candidates)")
+    parser.add_argument("--iterations", type=int, default=None, help="optimiser iterations per replanning")
+    parser.add_argument("--model-samples", type=int, default=MPCConfig.samples,
+                        help="model samples averaged per candidate")
+    parser.add_argument("--proposals", choices=PROPOSALS, default=MPCConfig().semantic.proposals,
+                        help="semantic: first-iteration grasp points and targets read from the goal image, "
+                             "or uniform")
+    parser.add_argument("--radius", type=float, default=SUCCESS_RADIUS, help="success radius (m)")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=MPCConfig.device)
     parser.add_argument("--out", required=True, help="output directory")
     args = parser.parse_args(argv)
     if args.max_steps < 1 or (args.samples is not None and args.samples < 2) or args.prior_weight < 0:
@@ -52,13 +64,11 @@ def run_visual_mpc_main(argv: list[str] | None = None) -> None:
     from planner.run import run_visual_mpc
     from vpgo.checkpoint import CheckpointError
 
-    cfg = MPCConfig(planner=args.planner, max_steps=args.max_steps, cost=args.cost, samples=args.model_samples,
-                    temperature=args.temperature, precision=args.precision, device=args.device,
-                    predicted_gain_ratio=args.predicted_gain_ratio)
+    cfg = planning_config(args, planner=args.planner, samples=args.model_samples, device=args.device)
     changes = {k: v for k, v in (("samples", args.samples), ("iterations", args.iterations)) if v is not None}
     semantic = {("candidates" if k == "samples" else k): v for k, v in changes.items()}
     cfg = replace(cfg, cem=replace(cfg.cem, **changes), icem=replace(cfg.icem, **changes),
-                  semantic=replace(cfg.semantic, **semantic, proposals=args.proposals, prior_weight=args.prior_weight))
+                  semantic=replace(cfg.semantic, **semantic, proposals=args.proposals))
     try:
         input_file("--goal", args.goal, "an RGB goal image (PNG)")
         if args.checkpoint:
