@@ -8,7 +8,9 @@ and where it left (``left_psnr``), for the model fed the true previous frames wi
 posterior latent (teacher forcing, ``own_frames=0``: what it could draw with everything
 known), the model's own rollout from the prior's mean (what planning sees), and copy-last-
 frame. A mechanism that cannot draw the arrived part when teacher-forced will not draw it
-in rollouts.
+in rollouts. For a carry model also ``pasted_along_path``: no model, the last context frame
+with its own pixels pasted along the carry path (:mod:`vpgo.carry`) in a window of
+``--paste-radius``, as if held; what the path's geometry alone allows.
 """
 
 from __future__ import annotations
@@ -24,17 +26,29 @@ from torch.utils.data import DataLoader, Subset
 from benchmarks.machine import invocation, machine_record
 from collect.dataset import EpisodeDataset
 from collect.files import recorded_path
+from vpgo.carry import carry_path, shift, window
 from vpgo.checkpoint import load_checkpoint, model_from_checkpoint, resolve_checkpoint
 from vpgo.evaluate import select_sequences
 from vpgo.metrics import masked_psnr
 from vpgo.model import CONTEXT_FRAMES
 
 
+def pasted_along_path(model, images: torch.Tensor, actions: torch.Tensor, states: torch.Tensor, context: int,
+                      radius: float) -> torch.Tensor:
+    """The last context frame (B, 3, H, W) with its pixels moved along the carry path to the last
+    predicted frame, blended in by a Gaussian window of ``radius`` pixels at the carry point."""
+    cfg = model.cfg
+    path = carry_path(states[:, context - 1, :3], actions[:, context - 1:], cfg.camera, cfg.carry_lag, cfg.carry_sag)
+    last = images[:, context - 1]
+    near = window(path["position"][:, -1], last.shape[-2:], radius) * path["carrying"][:, -1, None, None, None]
+    return last + near * (shift(last, path["displacement"][:, -1]) - last)
+
+
 @torch.no_grad()
-def last_frame_scores(model, loader: DataLoader, context: int) -> dict[str, dict[str, float]]:
+def last_frame_scores(model, loader: DataLoader, context: int, paste_radius: float) -> dict[str, dict[str, float]]:
     """{variant: {region: mean PSNR}} at the last frame, over windows where the region is seen."""
-    values: dict[str, dict[str, list]] = {v: {"arrived": [], "left": []}
-                                          for v in ("teacher_forced", "rollout", "copy_last_frame")}
+    variants = ("teacher_forced", "rollout", "copy_last_frame") + (("pasted_along_path",) if model.cfg.camera else ())
+    values: dict[str, dict[str, list]] = {v: {"arrived": [], "left": []} for v in variants}
     for batch in loader:
         images, actions, states = batch["images"], batch["actions"], batch["states"]
         torch.manual_seed(0)
@@ -43,8 +57,10 @@ def last_frame_scores(model, loader: DataLoader, context: int) -> dict[str, dict
         truth = images[:, -1]
         arrived = batch["arrived_mask"][:, -1]
         regions = {"arrived": arrived, "left": batch["object_mask"][:, -1] & ~arrived}
-        for variant, frame in (("teacher_forced", forced), ("rollout", rollout),
-                               ("copy_last_frame", images[:, context - 1])):
+        frames = {"teacher_forced": forced, "rollout": rollout, "copy_last_frame": images[:, context - 1]}
+        if model.cfg.camera:
+            frames["pasted_along_path"] = pasted_along_path(model, images, actions, states, context, paste_radius)
+        for variant, frame in frames.items():
             for region, mask in regions.items():
                 values[variant][region] += masked_psnr(frame, truth, mask).tolist()
     return {v: {r: float(np.nanmean(x)) for r, x in regions.items()} for v, regions in values.items()}
@@ -56,6 +72,7 @@ def main() -> None:
     parser.add_argument("--checkpoint", default=None, help="default: the shipped model")
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
     parser.add_argument("--windows", type=int, default=48, help="whole-action windows, drawn with seed 0")
+    parser.add_argument("--paste-radius", type=float, default=4.0, help="pixels: pasted_along_path's window")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     path = resolve_checkpoint(args.checkpoint)
@@ -65,12 +82,13 @@ def main() -> None:
     dataset = EpisodeDataset(args.data, args.split, context, horizon, model.cfg.image_size, object_masks=True,
                              starts="action")
     chosen = select_sequences(len(dataset), args.windows, 0)
-    scores = last_frame_scores(model, DataLoader(Subset(dataset, chosen.tolist()), batch_size=8), context)
+    scores = last_frame_scores(model, DataLoader(Subset(dataset, chosen.tolist()), batch_size=8), context,
+                               args.paste_radius)
     result = {"checkpoint": recorded_path(path), "windows": len(chosen), "split": args.split, "context": context,
-              "horizon": horizon, "last_frame_psnr": scores, "machine": machine_record(), "command": invocation()}
+              "horizon": horizon, "paste_radius": args.paste_radius, "last_frame_psnr": scores, "machine": machine_record(), "command": invocation()}
     print(f"{recorded_path(path)}, {len(chosen)} {args.split} windows, last of {horizon} frames (dB):")
     for variant, regions in scores.items():
-        print(f"  {variant:16s} arrived {regions['arrived']:5.2f}  left {regions['left']:5.2f}")
+        print(f"  {variant:17s} arrived {regions['arrived']:5.2f}  left {regions['left']:5.2f}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1))
