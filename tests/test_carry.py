@@ -132,50 +132,7 @@ def test_carrying_draws_the_last_context_frames_features_where_the_carry_point_i
     ys, xs = torch.meshgrid(torch.arange(48.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
     blob = torch.exp(-((xs - grasp_pixel[0]) ** 2 + (ys - grasp_pixel[1]) ** 2) / 2.0)[None, None]
     last = len(path["position"][0]) - 1
-    change = model._carried([blob], blob.expand(1, 3, -1, -1), path, last).skips[0][0, 0]  # added to the skips
+    change = model._carried([blob], path, last)[0][0, 0]  # what carrying adds to the skips at the last frame
     peak = torch.nonzero(change == change.max())[0].float() + 0.5
     assert (peak.flip(0) - path["position"][0, last]).norm() < 1.0 and change.max() > 0.8
     assert change.abs()[(ys - grasp_pixel[1]).abs() + (xs - grasp_pixel[0]).abs() < 2].max() < 0.05  # not at the grasp
-
-
-def test_the_paste_puts_the_context_frames_pixels_where_the_carry_point_is_and_starts_as_a_half_blend(camera):
-    """With the paste, once held the output at the carry point is the context frame's blob moved
-    there; away from it, and before the gripper closes, it is the frame the decoder draws."""
-    from vpgo.checkpoint import load_fine_tuned
-
-    torch.manual_seed(0)
-    carrying = VPGO(replace(CONFIGS["tiny"], camera=camera)).eval()
-    pasting = VPGO(replace(CONFIGS["tiny"], camera=camera, carry_paste_radius=3.0)).eval()
-    load_fine_tuned("carrying.pt", pasting, carrying.state_dict())
-    start = torch.tensor([[[0.5, 0.0, 0.2, 0.0, 0.08]] * 2])
-    actions = torch.cat([torch.zeros(1, 1, 5), grasp_and_move_actions()], 1)
-    grasp_pixel = project(carry_points(start[0, :1, :3], grasp_and_move_actions())[1][0], camera)
-    ys, xs = torch.meshgrid(torch.arange(48.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
-    blob = torch.exp(-((xs - grasp_pixel[0]) ** 2 + (ys - grasp_pixel[1]) ** 2) / 2.0)
-    images = torch.rand(1, 15, 3, 48, 64)
-    images[:, 1] = blob  # the last context frame: a white blob where the object lies, black around
-    with torch.no_grad():
-        carrying.decoder.held.bias.fill_(30.0)
-        pasting.decoder.held.bias.fill_(30.0)
-
-    def predicted(model):  # teacher-forced, so that a pasted frame is not fed back
-        torch.manual_seed(1)
-        with torch.no_grad():
-            return model(images, actions, start[:, :1].expand(1, 15, 5))["frames"][0, 1:]
-
-    drawn, pasted = predicted(carrying), predicted(pasting)
-    path = pasting._carry_path(start, actions, 2)
-    moved = shift(images[:, 1], path["displacement"][:, -1])[0]  # the context frame, moved by the path
-    paste_window = window(path["position"][:, -1], (48, 64), 3.0)[0]
-    position = path["position"][0, -1]
-    near = ((xs - position[0]) ** 2 + (ys - position[1]) ** 2).sqrt()
-    peak = torch.nonzero(moved[0] == moved[0].max())[0].float() + 0.5
-    assert (peak.flip(0) - position).norm() < 1.0 and (position - grasp_pixel).norm() > 3  # the blob moved there
-    torch.testing.assert_close(pasted[:3], drawn[:3], atol=1e-6, rtol=0)  # not closed yet: nothing pasted
-    # At first the mask is one half: half of the window's blend of the moved pixels into the drawn frame.
-    torch.testing.assert_close(pasted[-1], drawn[-1] + 0.5 * paste_window * (moved - drawn[-1]), atol=1e-5, rtol=0)
-    torch.testing.assert_close(pasted[-1][:, near > 12], drawn[-1][:, near > 12], atol=1e-3, rtol=0)
-    with torch.no_grad():
-        pasting.decoder.paste.bias.fill_(30.0)  # the mask fully open: the blob itself at the carry point
-    frame = predicted(pasting)[-1]
-    torch.testing.assert_close(frame[:, near < 1.0], moved[:, near < 1.0], atol=0.1, rtol=0)

@@ -214,13 +214,6 @@ def test_fine_tune_starts_from_the_checkpoint(episode_dir, tmp_path):
     assert len(camera) == 16 and tuple(camera[2:4]) == (32.0, 24.0)  # the principal point at 48x64
     with pytest.raises(CheckpointError, match="camera"):  # not taken away again
         train(run_config(episode_dir, tmp_path / "uncarried", steps=1, init=str(tmp_path / "carry" / "final.pt")))
-    # ... and then its pixel paste, which only comes with the carry path.
-    train(run_config(episode_dir, tmp_path / "paste", steps=1, init=str(tmp_path / "carry" / "final.pt"), carry=True,
-                     paste_radius=4.0, windows="action", horizon=20, batch_size=2))
-    pasting = load_checkpoint(tmp_path / "paste" / "final.pt")
-    assert pasting["model_config"]["carry_paste_radius"] == 4.0 and "decoder.paste.weight" in pasting["model"]
-    with pytest.raises(ValueError, match="--paste-radius pastes along the carry path"):
-        run_config(episode_dir, tmp_path / "no_carry", paste_radius=4.0)
 
 
 def test_nan_loss_stops_without_saving(episode_dir, tmp_path):

@@ -76,36 +76,31 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
     return model
 
 
-# What fine-tuning may add to a checkpoint's model: per part, the config field that switches it
-# on, the fields that come with it and the prefixes of its weights, which keep their initial
-# values (every other field must stay as it was).
-ADDED_BY_FINE_TUNING = (
-    ("camera", ("carry_radius", "carry_lag", "carry_sag"), ("decoder.held.",)),  # the carry path
-    ("carry_paste_radius", (), ("decoder.paste.",)),  # its pixel paste
-)
+# What fine-tuning may add to a checkpoint's model: the carry path, its config fields and the
+# weights that come with it, which keep their initial values (the other fields must stay as
+# they were).
+ADDED_BY_FINE_TUNING = {"camera": ("decoder.held.",), "carry_radius": (), "carry_lag": (), "carry_sag": ()}
 
 
 def check_same_config(path: str | Path, saved: dict, expected: dict, fine_tuning: bool = False) -> None:
     """Refuse weights made for another architecture, naming the fields that differ. A field the
     checkpoint lacks (added to VPGOConfig since) counts as its default: the old behaviour. When
-    ``fine_tuning``, the fields of a part of ``ADDED_BY_FINE_TUNING`` that the checkpoint lacks
+    ``fine_tuning`` a checkpoint without the carry path, the fields of ``ADDED_BY_FINE_TUNING``
     may differ: they add it."""
     saved = asdict(model_config(saved, path))
     expected = {k: tuple(v) if isinstance(v, list) else v for k, v in expected.items()}
-    adding = {field for switch, fields, _ in ADDED_BY_FINE_TUNING if fine_tuning and not saved[switch]
-              for field in (switch, *fields)}
+    adding = fine_tuning and not saved["camera"]
     differ = [f"{k}: checkpoint {saved.get(k)!r} vs run {expected.get(k)!r}"
-              for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k) and k not in adding]
+              for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k)
+              and not (adding and k in ADDED_BY_FINE_TUNING)]
     if differ:
         raise CheckpointError(f"{path}: made for another model config ({'; '.join(differ)})")
 
 
 def load_fine_tuned(path: str | Path, model: VPGO, weights: dict) -> None:
-    """``weights`` (from ``path``) into ``model``; only the weights of a part that fine-tuning
-    adds (``ADDED_BY_FINE_TUNING``) and ``weights`` lack entirely may be missing, and they keep
-    their initial values."""
-    added = tuple(prefix for _, _, prefixes in ADDED_BY_FINE_TUNING for prefix in prefixes
-                  if not any(key.startswith(prefix) for key in weights))
+    """``weights`` (from ``path``) into ``model``; only the weights that fine-tuning adds
+    (``ADDED_BY_FINE_TUNING``) may be missing, and they keep their initial values."""
+    added = tuple(prefix for prefixes in ADDED_BY_FINE_TUNING.values() for prefix in prefixes)
     missing, unexpected = model.load_state_dict(weights, strict=False)
     missing = [k for k in missing if not k.startswith(added)]
     if missing or unexpected:

@@ -80,8 +80,6 @@ TRAIN_HELP = {
     "use_state": "robot state as input (ablation A3)",
     "carry": "the carry path: the last context frame's features moved along the gripper's commanded path "
              "through the episodes' camera (docs/model.md)",
-    "paste_radius": "with --carry: also paste the last context frame's pixels, moved the same way, in a window of "
-                    "this standard deviation around the carry point (pixels at the image size; 0: no paste)",
     "val_windows": "validation windows per evaluation",
     "val_samples": "prior samples per validation window (logs best minus average)",
     "cache": "keep decoded episodes in memory",

@@ -9,10 +9,7 @@ size), the decoder's skip features of the last context frame are, around where a
 object now is, replaced by those features moved along the gripper's commanded path
 (:mod:`vpgo.carry`), times a gate read from the predictor's state (is anything held?), so
 that the decoder draws what the gripper carries where it goes, as it draws the still scene
-from the skips. With a ``carry_paste_radius`` too, the last context frame's pixels, moved
-the same way, are pasted into the output around the carry point, through a mask the decoder
-draws times the same gate: the skips alone come out blurred, the pasted pixels keep the
-object's texture.
+from the skips.
 
 z_t is spatial: (z_channels, 3, 4). The posterior q(z_t | x_{0:t}) is a ConvLSTM over
 the encodings of x_t and a_{t-1}; the learned prior p(z_t | x_{0:t-1}) a ConvLSTM
@@ -64,16 +61,12 @@ class VPGOConfig:
     carry_radius: float = 2.5  # pixels at image_size: the window's standard deviation around the carry point
     carry_lag: float = LAG  # fraction of its gap to the commanded pose the TCP closes per step (vpgo.carry)
     carry_sag: float = SAG  # m a lifted object hangs below where it was grasped (vpgo.carry)
-    # Pixels at image_size: the pasted window's standard deviation around the carry point; 0: no paste.
-    carry_paste_radius: float = 0.0
 
     def __post_init__(self):
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {sorted(ENCODERS)}, got {self.encoder!r}")
         if len(self.camera) not in (0, 16):
             raise ValueError(f"camera is 16 numbers (fx, fy, cx, cy, position, rotation), got {len(self.camera)}")
-        if self.carry_paste_radius and not self.camera:
-            raise ValueError("carry_paste_radius needs the carry path (a camera)")
 
     @property
     def latent_size(self) -> tuple[int, int]:
@@ -122,17 +115,6 @@ class Encoder(nn.Module):
         return x, skips
 
 
-@dataclass
-class Carried:
-    """What carrying changes at one predicted frame: the last context frame's skip features
-    (deepest first) and, with the paste, its pixels, each moved along the carry path and
-    windowed at the carry point, less the still ones for the skips (B or 1, C, H, W)."""
-
-    skips: list[torch.Tensor]
-    pixels: torch.Tensor | None = None
-    paste_window: torch.Tensor | None = None
-
-
 class Decoder(nn.Module):
     """The encoder mirrored: upsample, concatenate the skip features, conv blocks; sigmoid output.
 
@@ -142,9 +124,7 @@ class Decoder(nn.Module):
     that reuses the same skips, instead of concatenating them again at each step. With the
     carry path, the skip part also sees the change that carrying makes to the skips (the
     moved features in place of the still ones around the carry point), times the ``held``
-    gate: the same weights draw the carried object as draw the still scene. With the paste,
-    the output is blended with the moved pixels by ``held`` x window x a mask drawn from the
-    last features (a 1x1 convolution that starts at one half everywhere).
+    gate: the same weights draw the carried object as draw the still scene.
     """
 
     def __init__(self, cfg: VPGOConfig, encoder: Encoder, in_channels: int):
@@ -163,10 +143,6 @@ class Decoder(nn.Module):
             self.held = nn.Linear(in_channels * cfg.latent_size[0] * cfg.latent_size[1], 1)
             nn.init.zeros_(self.held.weight)
             nn.init.constant_(self.held.bias, HELD_PRIOR)
-        if cfg.carry_paste_radius:
-            self.paste = nn.Conv2d(cin, 1, 1)
-            nn.init.zeros_(self.paste.weight)
-            nn.init.zeros_(self.paste.bias)
 
     def skip_terms(self, skips: list[torch.Tensor]) -> list[torch.Tensor]:
         """Each block's first convolution applied to its skip features alone (no bias), deepest first."""
@@ -176,10 +152,10 @@ class Decoder(nn.Module):
         return terms
 
     def forward(self, h: torch.Tensor, skip_terms: list[torch.Tensor],
-                carried: Carried | None = None) -> torch.Tensor:
+                carried: list[torch.Tensor] | None = None) -> torch.Tensor:
         """The frame (B, 3, H, W) in [0, 1] from predictor features ``h`` (B, C, 3, 4), the
-        skips' :meth:`skip_terms` (batch B or 1) and, with the carry path, what ``carried``
-        changes."""
+        skips' :meth:`skip_terms` (batch B or 1) and, with the carry path, the change
+        ``carried`` makes to the skips (B, C_l, H_l, W_l), deepest first."""
         gate = None if carried is None else torch.sigmoid(self.held(h.flatten(1)))[:, :, None, None]
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
@@ -188,13 +164,9 @@ class Decoder(nn.Module):
             first, norm, activation = block[0]
             x = F.conv2d(h, first.weight[:, :channels], first.bias, padding=1) + term
             if carried is not None:
-                x = x + gate * F.conv2d(carried.skips[level], first.weight[:, channels:], padding=1)
+                x = x + gate * F.conv2d(carried[level], first.weight[:, channels:], padding=1)
             h = block[1:](activation(norm(x)))
-        frame = torch.sigmoid(self.out(h))
-        if carried is None or carried.pixels is None:
-            return frame
-        blend = gate * carried.paste_window * torch.sigmoid(self.paste(h))
-        return frame + blend * (carried.pixels - frame)
+        return torch.sigmoid(self.out(h))
 
 
 class ConvLSTMCell(nn.Module):
@@ -276,12 +248,10 @@ class VPGO(nn.Module):
         start = states[:, context - 1, :3].expand(len(actions), -1)
         return carry_path(start, actions[:, context - 1:], self.cfg.camera, self.cfg.carry_lag, self.cfg.carry_sag)
 
-    def _carried(self, skips: list[torch.Tensor], image: torch.Tensor, path: dict | None,
-                 index: int) -> Carried | None:
-        """What carrying makes of the last context frame's ``skips`` (batch B or 1, shallowest
-        first) and ``image`` (B or 1, 3, H, W) at predicted frame ``index``: around the carry
-        point (a window), the skips moved along ``path`` in place of the still ones, and the
-        moved pixels with their paste window; None without a path."""
+    def _carried(self, skips: list[torch.Tensor], path: dict | None, index: int) -> list[torch.Tensor] | None:
+        """The change to the last context frame's ``skips`` (batch B or 1, shallowest first) that
+        carrying makes at predicted frame ``index``: around the carry point (a window), the skips
+        moved along ``path`` in place of the still ones; deepest first; None without a path."""
         if path is None:
             return None
         displacement, position = path["displacement"][:, index], path["position"][:, index]
@@ -291,10 +261,7 @@ class VPGO(nn.Module):
             scale = skip.shape[-1] / self.cfg.image_size[1]  # this level's pixels per image pixel
             near = window(position * scale, skip.shape[-2:], max(0.5, self.cfg.carry_radius * scale))
             carried.append((shift(skip, displacement * scale) - skip) * (carrying * near).to(skip.dtype))
-        if not self.cfg.carry_paste_radius:
-            return Carried(carried[::-1])
-        near = window(position, image.shape[-2:], self.cfg.carry_paste_radius)
-        return Carried(carried[::-1], shift(image, displacement), (carrying * near).to(image.dtype))
+        return carried[::-1]
 
     def _predict_frame(self, h_prev, conditioning, z, states):
         x = torch.cat([h_prev, *conditioning, z], dim=1)
@@ -337,8 +304,7 @@ class VPGO(nn.Module):
             z = mu_q + torch.randn_like(mu_q) * torch.exp(0.5 * logvar_q)
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
             fed = min(step, context) - 1  # the context frame whose skips this step's decoder uses
-            carried = self._carried(last_skips, images[:, context - 1], path, step - context) \
-                if step >= context else None
+            carried = self._carried(last_skips, path, step - context) if step >= context else None
             frames.append(self.decoder(h, [term[:, fed] for term in skip_terms], carried))
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
@@ -362,12 +328,10 @@ class VPGO(nn.Module):
         encoded = encoded.view(-1, c, *encoded.shape[1:])
         last_skips = [s.view(-1, c, *s.shape[1:])[:, -1] for s in skips]
         skip_terms = self.decoder.skip_terms(last_skips)
-        last_frame = context_frames[:, -1]
         if len(context_frames) != 1:  # one context per rollout; a shared one broadcasts
             encoded = encoded.repeat_interleave(samples, dim=0)
             skip_terms = [term.repeat_interleave(samples, dim=0) for term in skip_terms]
             last_skips = [skip.repeat_interleave(samples, dim=0) for skip in last_skips]
-            last_frame = last_frame.repeat_interleave(samples, dim=0)
         actions = actions.repeat_interleave(samples, dim=0)
         if states is not None and len(states) != 1:
             states = states.repeat_interleave(samples, dim=0)
@@ -384,7 +348,7 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step].expand(rows, -1, -1, -1)
                 continue
-            frame = self.decoder(h, skip_terms, self._carried(last_skips, last_frame, path, step - c))
+            frame = self.decoder(h, skip_terms, self._carried(last_skips, path, step - c))
             outputs.append(frame)
             if step < c + horizon - 1:
                 h_prev = self.encoder(frame)[0]

@@ -76,7 +76,6 @@ class TrainConfig:
     val_windows: int = 64
     use_state: bool = False
     carry: bool = False  # the carry path (vpgo.carry) through the training episodes' one camera; may be added by --init
-    paste_radius: float = 0.0  # with carry: paste the moved pixels in a window of this std (pixels); may be added too
     encoder: str | None = None  # override the named config's encoder (ablation A2)
     windows: str = "any"  # any | action: one window per semantic action
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
@@ -94,11 +93,8 @@ class TrainConfig:
             raise ValueError(f"--config must be one of {sorted(CONFIGS)}, got {self.config!r}")
         if not 0 <= self.own_frames <= 1:
             raise ValueError(f"--own-frames must be a probability in [0, 1], got {self.own_frames}")
-        if min(self.curriculum, self.own_frames_ramp, self.change_weight, self.free_bits, self.paste_radius) < 0:
-            raise ValueError("--curriculum, --own-frames-ramp, --change-weight, --free-bits and --paste-radius "
-                             "must be >= 0")
-        if self.paste_radius and not self.carry:
-            raise ValueError("--paste-radius pastes along the carry path: give --carry too")
+        if min(self.curriculum, self.own_frames_ramp, self.change_weight, self.free_bits) < 0:
+            raise ValueError("--curriculum, --own-frames-ramp, --change-weight and --free-bits must be >= 0")
         if min(self.steps, self.batch_size, self.context, self.horizon, self.val_samples) < 1:
             raise ValueError("--steps, --batch-size, --context, --horizon and --val-samples must be at least 1")
 
@@ -253,7 +249,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
     if cfg.carry:
-        model_cfg = replace(model_cfg, camera=camera_numbers(*train_set.camera()), carry_paste_radius=cfg.paste_radius)
+        model_cfg = replace(model_cfg, camera=camera_numbers(*train_set.camera()))
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
     model = VPGO(model_cfg).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
