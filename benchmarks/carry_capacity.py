@@ -85,7 +85,8 @@ def main() -> None:
     scores = last_frame_scores(model, DataLoader(Subset(dataset, chosen.tolist()), batch_size=8), context,
                                args.paste_radius)
     result = {"checkpoint": recorded_path(path), "windows": len(chosen), "split": args.split, "context": context,
-              "horizon": horizon, "paste_radius": args.paste_radius, "last_frame_psnr": scores, "machine": machine_record(), "command": invocation()}
+              "horizon": horizon, "paste_radius": args.paste_radius, "last_frame_psnr": scores,
+              "machine": machine_record(), "command": invocation()}
     print(f"{recorded_path(path)}, {len(chosen)} {args.split} windows, last of {horizon} frames (dB):")
     for variant, regions in scores.items():
         print(f"  {variant:17s} arrived {regions['arrived']:5.2f}  left {regions['left']:5.2f}")

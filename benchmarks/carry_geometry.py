@@ -10,7 +10,8 @@ gripper is closed, lagging the commanded one by ``--lag``, less a lifted object'
 then the floor-plane point below where it opened). Prints the median error in pixels (48x64)
 at the last frame and over the frames while the object is held, beside the error of
 predicting no motion, and how far (cm, horizontally) the object came to rest from the
-path's drop point: the roll and bounce after the release, which no gripper path tells. ``--lag`` and ``--sag`` are chosen on the train split; report the test split.
+path's drop point: the roll and bounce after the release, which no gripper path tells.
+``--lag`` and ``--sag`` are chosen on the train split; report the test split.
 """
 
 from __future__ import annotations
@@ -52,9 +53,10 @@ def episode_errors(path: Path, start: int, image_size: tuple[int, int], lag: flo
     held = closed & (path_["carrying"][0] > 0)
     dropped = carry_points(states[:1, :3], actions[None], lag, sag)[0][0, -1]
     landing = float((objects[-1, carried, :2] - dropped[:2]).norm()) * 100
-    return {"episode": path.name, "frames": len(actions), "last_error_px": float(error[-1]), "landing_offset_cm": landing,
-            "last_no_motion_px": float(still[-1]), "held_error_px": float(error[held].median()),
-            "held_no_motion_px": float(still[held].median()), "max_true_shift_px": float(still.max())}
+    return {"episode": path.name, "frames": len(actions), "last_error_px": float(error[-1]),
+            "landing_offset_cm": landing, "last_no_motion_px": float(still[-1]),
+            "held_error_px": float(error[held].median()), "held_no_motion_px": float(still[held].median()),
+            "max_true_shift_px": float(still.max())}
 
 
 def main() -> None:
@@ -84,7 +86,8 @@ def main() -> None:
     print(f"{len(rows)} of {len(first)} {args.split} episodes grasped their object. Median over them (pixels at "
           f"{windows.image_size[0]}x{windows.image_size[1]}): last frame, carry path {median['last_error_px']:.2f} "
           f"against no motion {median['last_no_motion_px']:.2f}; while held, {median['held_error_px']:.2f} "
-          f"against {median['held_no_motion_px']:.2f}; at rest {median['landing_offset_cm']:.1f} cm from the drop point")
+          f"against {median['held_no_motion_px']:.2f}; at rest {median['landing_offset_cm']:.1f} cm from the drop "
+          "point")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1))
