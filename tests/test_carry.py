@@ -136,3 +136,24 @@ def test_carrying_draws_the_last_context_frames_features_where_the_carry_point_i
     peak = torch.nonzero(change == change.max())[0].float() + 0.5
     assert (peak.flip(0) - path["position"][0, last]).norm() < 1.0 and change.max() > 0.8
     assert change.abs()[(ys - grasp_pixel[1]).abs() + (xs - grasp_pixel[0]).abs() < 2].max() < 0.05  # not at the grasp
+
+
+def test_pasting_along_the_path_moves_the_context_frames_object_to_where_it_is_dropped(camera):
+    from benchmarks.carry_capacity import pasted_along_path
+
+    model = VPGO(replace(CONFIGS["tiny"], camera=camera))
+    start = torch.tensor([[0.5, 0.0, 0.2]])
+    moves = grasp_and_move_actions()
+    actions = torch.cat([torch.zeros(1, 1, 5), moves], 1)  # the step into the last context frame first
+    states = torch.cat([start, torch.tensor([[0.0, 0.08]])], 1).expand(1, 2, 5)
+    grasp_pixel = project(carry_points(start, moves, model.cfg.carry_lag, model.cfg.carry_sag)[1][0], camera)
+    ys, xs = torch.meshgrid(torch.arange(48.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
+    blob = torch.exp(-((xs - grasp_pixel[0]) ** 2 + (ys - grasp_pixel[1]) ** 2) / 2.0)
+    images = torch.zeros(1, 2 + len(moves[0]), 3, 48, 64)
+    images[:, 1] = blob
+    pasted = pasted_along_path(model, images, actions, states, context=2, radius=4.0)[0, 0]
+    landed = carry_path(start, moves, camera, model.cfg.carry_lag, model.cfg.carry_sag)["position"][0, -1]
+    x, y = landed.long().tolist()
+    assert float(pasted[y, x]) > 0.5 > float(blob[y, x])  # the object is drawn where it is put
+    far = ((xs - landed[0]) ** 2 + (ys - landed[1]) ** 2 > 15**2)
+    torch.testing.assert_close(pasted[far], blob[far], atol=1e-4, rtol=0)  # the rest is the frame as it was
