@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -47,8 +48,7 @@ def pasted_along_path(model, images: torch.Tensor, actions: torch.Tensor, states
 @torch.no_grad()
 def last_frame_scores(model, loader: DataLoader, context: int, paste_radius: float) -> dict[str, dict[str, float]]:
     """{variant: {region: mean PSNR}} at the last frame, over windows where the region is seen."""
-    variants = ("teacher_forced", "rollout", "copy_last_frame") + (("pasted_along_path",) if model.cfg.camera else ())
-    values: dict[str, dict[str, list]] = {v: {"arrived": [], "left": []} for v in variants}
+    values: dict[str, dict[str, list]] = defaultdict(lambda: {"arrived": [], "left": []})
     for batch in loader:
         images, actions, states = batch["images"], batch["actions"], batch["states"]
         torch.manual_seed(0)

@@ -27,7 +27,7 @@ from benchmarks.machine import invocation
 from collect.dataset import EpisodeDataset
 from collect.episode_file import open_episode, read_camera
 from collect.files import recorded_path
-from vpgo.carry import LAG, SAG, camera_numbers, carry_path, carry_points, project
+from vpgo.carry import LAG, SAG, camera_numbers, carry_path, project
 
 CONTEXT = 2
 
@@ -51,8 +51,7 @@ def episode_errors(path: Path, start: int, image_size: tuple[int, int], lag: flo
     still = true_shift.norm(dim=-1)
     closed = actions[:, -1] > 0.99
     held = closed & (path_["carrying"][0] > 0)
-    dropped = carry_points(states[:1, :3], actions[None], lag, sag)[0][0, -1]
-    landing = float((objects[-1, carried, :2] - dropped[:2]).norm()) * 100
+    landing = float((objects[-1, carried, :2] - path_["point"][0, -1, :2]).norm()) * 100  # from the drop point
     return {"episode": path.name, "frames": len(actions), "last_error_px": float(error[-1]),
             "landing_offset_cm": landing, "last_no_motion_px": float(still[-1]),
             "held_error_px": float(error[held].median()), "held_no_motion_px": float(still[held].median()),

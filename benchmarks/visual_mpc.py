@@ -37,9 +37,9 @@ from tqdm import tqdm
 from benchmarks.machine import invocation, machine as describe_machine, machine_record
 from collect.files import recorded_path
 from collect.hierarchy import SemanticAction
+from planner.cli import add_planning_flags, planning_config
 from planner.goals import (PERTURBED_PARTS, GoalError, judge, make_goal, perturbed_action, read_goal_image,
                            read_goal_json, run_semantic_action, start_episode)
-from planner.cli import add_planning_flags, planning_config
 from planner.mpc import MPCConfig, VisualMPC
 from planner.optim import ICEM, cem
 from planner.run import load_planning_model

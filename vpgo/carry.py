@@ -77,12 +77,12 @@ def carry_points(start: torch.Tensor, actions: torch.Tensor, lag: float = LAG,
 def carry_path(start: torch.Tensor, actions: torch.Tensor, camera: tuple[float, ...], lag: float = LAG,
                sag: float = SAG) -> dict[str, torch.Tensor]:
     """The carried object's image path (pixels at the camera's image size) after each of ``actions``
-    from the TCP at ``start`` (see :func:`carry_points`): ``position`` (B, T, 2; x, y), where it
-    is; ``displacement`` (B, T, 2), from where it lay at the last context frame; ``carrying``
-    (B, T), 1 once the gripper has closed, else 0."""
+    from the TCP at ``start`` (see :func:`carry_points`): ``point`` (B, T, 3; m, world), the carry
+    point; ``position`` (B, T, 2; x, y), where it is in the image; ``displacement`` (B, T, 2), from
+    where it lay at the last context frame; ``carrying`` (B, T), 1 once the gripper has closed, else 0."""
     point, grasp, has_closed = carry_points(start.float(), actions.float(), lag, sag)
     position = project(point, camera)
-    return {"position": position, "displacement": position - project(grasp, camera)[:, None],
+    return {"point": point, "position": position, "displacement": position - project(grasp, camera)[:, None],
             "carrying": has_closed.float()}
 
 
