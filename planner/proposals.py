@@ -24,6 +24,10 @@ from sim.env import PandaHeapEnv
 class ProposalConfig:
     threshold: float = 0.1  # mean absolute RGB difference (of 1) above which a pixel differs
     opening: int = 3  # px: differing regions narrower than this (shadows, nudged edges) are dropped
+    # The same for where the goal shows something new: an object dropped by the front wall
+    # shows there as a strip 2 px tall, the wall hiding the rest (7 of 100 tasks of seeds
+    # 1000-1019, 2000-2039, 3000-3039 proposed no target or a centre 10-22 cm off; 3 with 2 px).
+    target_opening: int = 2
     dilation: int = 1  # px: grasp points may lie this far outside the differing pixels (object edges)
     floor_clearance: float = 0.012  # a pixel sees the floor when its point is this close to it (m)
     target_height: float = 0.02  # m above the floor: about the top of a lying object
@@ -39,10 +43,13 @@ class Proposals:
     difference: np.ndarray  # (H, W) bool: the pixels where current and goal differ
 
 
-def difference_mask(current: np.ndarray, goal: np.ndarray, cfg: ProposalConfig = ProposalConfig()) -> np.ndarray:
-    """(H, W) bool: where two (H, W, 3) uint8 images differ by more than ``cfg.threshold``."""
+def difference_mask(current: np.ndarray, goal: np.ndarray, cfg: ProposalConfig = ProposalConfig(),
+                    opening: int | None = None) -> np.ndarray:
+    """(H, W) bool: where two (H, W, 3) uint8 images differ by more than ``cfg.threshold``, in
+    regions at least ``opening`` px wide (default ``cfg.opening``)."""
+    opening = cfg.opening if opening is None else opening
     difference = np.abs(current.astype(np.float32) - goal.astype(np.float32)).mean(axis=2) / 255
-    return ndimage.binary_opening(difference > cfg.threshold, np.ones((cfg.opening, cfg.opening)))
+    return ndimage.binary_opening(difference > cfg.threshold, np.ones((opening, opening)))
 
 
 def propose(env: PandaHeapEnv, heap: np.ndarray, current: np.ndarray, goal: np.ndarray,
@@ -62,7 +69,7 @@ def propose(env: PandaHeapEnv, heap: np.ndarray, current: np.ndarray, goal: np.n
     box_center, half = np.array(env.config.scene.box_center), np.array(env.config.scene.box_inner) / 2
     in_box = np.all(np.abs(seen[..., :2] - box_center) < half, axis=-1)
     floor_now = in_box & (seen[..., 2] < floor_z + cfg.floor_clearance)
-    regions, count = ndimage.label(mask & floor_now)
+    regions, count = ndimage.label(difference_mask(current, goal, cfg, cfg.target_opening) & floor_now)
     sizes = np.bincount(regions.ravel(), minlength=count + 1)
     new = (sizes >= cfg.min_region)[regions] & (regions > 0)
     targets = pixels_to_plane(np.argwhere(new), intrinsics, *pose, floor_z + cfg.target_height)

@@ -8,6 +8,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 import torch
+from scipy import ndimage
 
 from collect.episode import ELEMENT_VOCABULARY
 from collect.hierarchy import GRASP_AND_MOVE, SemanticAction
@@ -22,6 +23,7 @@ from planner.run import run_visual_mpc
 from planner.proposals import propose
 from planner.semantic import SemanticPlan, SemanticPlanner, SemanticPlannerConfig
 from sim import PandaHeapEnv
+from sim.camera import pixel_points, project_points
 from vpgo.device import resolve_precision
 from vpgo.model import CONFIGS, CONTEXT_FRAMES, VPGOConfig
 
@@ -287,6 +289,26 @@ def test_mismatched_checkpoints_are_refused(tiny_checkpoint, tmp_path):
     run = subprocess.run([str(cli), "--goal", str(tmp_path / "goal.png"), "--checkpoint", str(tiny_checkpoint),
                           "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert run.returncode != 0 and "alpha channel" in run.stderr.strip().splitlines()[-1]
+
+
+def test_a_strip_two_pixels_tall_on_the_floor_proposes_targets_under_it():
+    # An object dropped by the front wall shows in the goal image as such a strip.
+    env = PandaHeapEnv()
+    frames, _ = start_episode(env, 0)
+    current, heap = frames[-1], heap_points(env, SamplerConfig())
+    height, width = current.shape[:2]
+    intrinsics, pose = env.camera_intrinsics(height, width), env.camera_pose()
+    seen = pixel_points(env.render(height, width, depth=True), intrinsics, *pose)
+    scene = env.config.scene
+    floor = np.all(np.abs(seen[..., :2] - scene.box_center) < np.array(scene.box_inner) / 2 - 0.02, axis=-1) & (
+        seen[..., 2] < scene.floor_z + 0.005)
+    row, column = np.argwhere(ndimage.binary_erosion(floor, np.ones((4, 10))))[-1] - [1, 4]
+    goal = current.copy()
+    goal[row : row + 2, column : column + 8] = [200, 40, 120]
+    proposals = propose(env, heap, current, goal)
+    uv = np.floor(project_points(proposals.target_points, intrinsics, *pose)).astype(int)
+    assert len(uv) == 2 * 8 and set(map(tuple, uv)) == {(u, v) for v in range(row, row + 2) for u in range(column, column + 8)}
+    env.close()
 
 
 @pytest.mark.slow
