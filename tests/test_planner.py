@@ -312,6 +312,21 @@ def test_a_strip_two_pixels_tall_on_the_floor_proposes_targets_under_it():
 
 
 @pytest.mark.slow
+def test_the_proposal_benchmark_measures_the_centres_against_the_goals_truth(goal_task):
+    from benchmarks.proposal_accuracy import centre_errors, table
+
+    path, goal = goal_task
+    env = PandaHeapEnv()
+    read, blind = centre_errors(env, path, goal, [2, 60])  # no region of the 48x64 image is 60 px wide
+    env.close()
+    assert read["grasp_centre_error"] < 0.04 and read["target_centre_error"] < 0.04 and read["targets"] > 0
+    assert blind["targets"] == 0 and blind["target_centre_error"] is None
+    assert blind["grasp_centre_error"] == read["grasp_centre_error"]
+    lines = table([read, blind], 0.04).splitlines()
+    assert lines[2] == "| 2 | 1 | 1 | 1 | 0 | 0 |" and lines[3] == "| 60 | 1 | 1 | 0 | 1 | 0 |"
+
+
+@pytest.mark.slow
 def test_goal_image_proposals_land_on_the_goal_object(goal_task):
     path, goal = goal_task
     env = PandaHeapEnv()
