@@ -75,7 +75,8 @@ def main() -> None:
     openings = [int(o) for o in args.target_openings.split(",")]
     env = PandaHeapEnv()
     tasks = goals(env, out, list(range(args.first_seed, args.first_seed + args.tasks)))
-    rows = [row for seed in tqdm(tasks, desc="tasks", unit="task") for row in centre_errors(env, *tasks[seed], openings)]
+    rows = [row for seed in tqdm(tasks, desc="tasks", unit="task")
+            for row in centre_errors(env, *tasks[seed], openings)]
     env.close()
     with open(out / "centres.jsonl", "w") as log:
         log.writelines(json.dumps(r) + "\n" for r in rows)

@@ -307,7 +307,8 @@ def test_a_strip_two_pixels_tall_on_the_floor_proposes_targets_under_it():
     goal[row : row + 2, column : column + 8] = [200, 40, 120]
     proposals = propose(env, heap, current, goal)
     uv = np.floor(project_points(proposals.target_points, intrinsics, *pose)).astype(int)
-    assert len(uv) == 2 * 8 and set(map(tuple, uv)) == {(u, v) for v in range(row, row + 2) for u in range(column, column + 8)}
+    strip = {(u, v) for v in range(row, row + 2) for u in range(column, column + 8)}
+    assert len(uv) == len(strip) and set(map(tuple, uv)) == strip
     env.close()
 
 
