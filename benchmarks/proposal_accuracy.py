@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +37,7 @@ def centre_errors(env: PandaHeapEnv, goal_path: Path, goal: dict, openings: list
     moved = goal["moved_object"]
     rows = []
     for opening in openings:
-        proposals = propose(env, points, frames[-1], image, replace(ProposalConfig(), target_opening=opening))
+        proposals = propose(env, points, frames[-1], image, ProposalConfig(target_opening=opening))
         centre = SemanticPlanner.central_theta(env, points, proposals)
         target_error = np.linalg.norm(centre[2:4] - goal["object_positions"][moved][:2])
         rows.append({"seed": goal["seed"], "target_opening": opening, "targets": len(proposals.target_points),

@@ -43,13 +43,20 @@ class Proposals:
     difference: np.ndarray  # (H, W) bool: the pixels where current and goal differ
 
 
-def difference_mask(current: np.ndarray, goal: np.ndarray, cfg: ProposalConfig = ProposalConfig(),
-                    opening: int | None = None) -> np.ndarray:
+def _differing(current: np.ndarray, goal: np.ndarray, threshold: float) -> np.ndarray:
+    """(H, W) bool: where two (H, W, 3) uint8 images differ by more than ``threshold`` (of 1)."""
+    return np.abs(current.astype(np.float32) - goal.astype(np.float32)).mean(axis=2) / 255 > threshold
+
+
+def _opened(mask: np.ndarray, width: int) -> np.ndarray:
+    """``mask`` without its regions narrower than ``width`` px."""
+    return ndimage.binary_opening(mask, np.ones((width, width)))
+
+
+def difference_mask(current: np.ndarray, goal: np.ndarray, cfg: ProposalConfig = ProposalConfig()) -> np.ndarray:
     """(H, W) bool: where two (H, W, 3) uint8 images differ by more than ``cfg.threshold``, in
-    regions at least ``opening`` px wide (default ``cfg.opening``)."""
-    opening = cfg.opening if opening is None else opening
-    difference = np.abs(current.astype(np.float32) - goal.astype(np.float32)).mean(axis=2) / 255
-    return ndimage.binary_opening(difference > cfg.threshold, np.ones((opening, opening)))
+    regions at least ``cfg.opening`` px wide."""
+    return _opened(_differing(current, goal, cfg.threshold), cfg.opening)
 
 
 def propose(env: PandaHeapEnv, heap: np.ndarray, current: np.ndarray, goal: np.ndarray,
@@ -58,7 +65,8 @@ def propose(env: PandaHeapEnv, heap: np.ndarray, current: np.ndarray, goal: np.n
     ((H, W, 3) uint8 at the camera's image size); ``heap`` are the heap's surface points."""
     height, width = current.shape[:2]
     intrinsics, pose = env.camera_intrinsics(height, width), env.camera_pose()
-    mask = difference_mask(current, goal, cfg)
+    differing = _differing(current, goal, cfg.threshold)
+    mask = _opened(differing, cfg.opening)
     near = ndimage.binary_dilation(mask, iterations=cfg.dilation) if cfg.dilation else mask
     uv = np.floor(project_points(heap, intrinsics, *pose)).astype(int)
     visible = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
@@ -69,7 +77,7 @@ def propose(env: PandaHeapEnv, heap: np.ndarray, current: np.ndarray, goal: np.n
     box_center, half = np.array(env.config.scene.box_center), np.array(env.config.scene.box_inner) / 2
     in_box = np.all(np.abs(seen[..., :2] - box_center) < half, axis=-1)
     floor_now = in_box & (seen[..., 2] < floor_z + cfg.floor_clearance)
-    regions, count = ndimage.label(difference_mask(current, goal, cfg, cfg.target_opening) & floor_now)
+    regions, count = ndimage.label(_opened(differing, cfg.target_opening) & floor_now)
     sizes = np.bincount(regions.ravel(), minlength=count + 1)
     new = (sizes >= cfg.min_region)[regions] & (regions > 0)
     targets = pixels_to_plane(np.argwhere(new), intrinsics, *pose, floor_z + cfg.target_height)
