@@ -102,7 +102,8 @@ PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them"),
                  ("visual_mpc/target_opening/before_7000", "7000-7039, never used to choose"),
                  ("visual_mpc/heldout_7000", "7000-7039, the same with target proposals 2 px wide"),
                  ("visual_mpc/heldout_8000", "8000-8039, never used to choose, target proposals 2 px wide"),
-                 ("visual_mpc/heldout_9000", "9000-9039, never used to choose, target proposals 2 px wide"))
+                 ("visual_mpc/heldout_9000", "9000-9039, never used to choose, target proposals 2 px wide"),
+                 ("visual_mpc/heldout_10000", "10000-10039, never used to choose, target proposals 2 px wide"))
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
 
 
