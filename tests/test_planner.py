@@ -489,3 +489,31 @@ def test_stop_rule_replays_the_stop_from_a_run_without_it():
     assert stopped_outcome(row, float("inf")) == (False, 2)
     # The first action is always taken, whatever it predicts.
     assert stopped_outcome({"success": True, "after_actions": [action(True, 9.0, 0.01)]}, 1.0) == (True, 1)
+
+
+def test_planner_pairs_counts_rescues_undos_and_stops_on_paired_tasks(tmp_path):
+    from benchmarks.planner_pairs import summary
+
+    def run(planner, seed, verdicts, stop):
+        return {"planner": planner, "seed": seed, "success": verdicts[-1], "stop_reason": stop,
+                "after_actions": [{"success": v} for v in verdicts]}
+
+    rows = [run("semantic", 1, [False, True], "the scene looks like the goal image"),  # rescued
+            run("proposals", 1, [True, False], "step budget used"),  # reached, then undone
+            run("semantic", 2, [False], "the best plan's predicted cost 0.00164 is not below 0.8 x ..."),
+            run("proposals", 2, [False], "observed cost did not fall for 2 action(s)"),
+            run("semantic", 3, [True], "the scene looks like the goal image")]  # proposals never ran seed 3
+    path = tmp_path / "results.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    text = summary([path], ("semantic", "proposals"))
+    assert text.startswith("2 tasks that both ran")
+    assert "| success | 1 | 0 |" in text
+    assert "| first action succeeded | 0 | 1 |" in text
+    assert "| first action missed, rescued later | 1 | 0 |" in text
+    assert "| a reached goal undone later | 0 | 1 |" in text
+    assert "| failed, ended by: predicted-gain stop | 1 | 0 |" in text
+    assert "| failed, ended by: step budget used | 0 | 1 |" in text
+    assert "First action succeeded for proposals only: 1 [1]" in text
+    assert text.endswith("Success 1/2 (50.0 %) against 0/2 (0.0 %): +50.0 points")
+    with pytest.raises(ValueError, match="no task that both"):
+        summary([path], ("semantic", "random"))
