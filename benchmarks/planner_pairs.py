@@ -1,6 +1,7 @@
 """Two planners compared task by task, read from benchmark runs: where each one's first
 action succeeded and the other's did not, what later actions rescued or undid, and how
-the runs that failed ended.
+the runs that failed ended, and whether the difference in success is more than chance
+(an exact sign test on the tasks only one of them reached).
 
     python -m benchmarks.planner_pairs RUN/results.jsonl [RUN2/results.jsonl ...] [--planners semantic,proposals]
 
@@ -15,6 +16,8 @@ import argparse
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from scipy.stats import binomtest
 
 
 @dataclass
@@ -85,10 +88,14 @@ def summary(paths: list[Path], planners: tuple[str, str]) -> str:
         lines.append(f"| failed, ended by: {kind} | {len(a.failures_by_stop.get(kind, []))} | "
                      f"{len(b.failures_by_stop.get(kind, []))} |")
     only = [sorted(set(x.first_success) - set(y.first_success)) for x, y in ((a, b), (b, a))]
-    lines += ["", f"First action succeeded for {planners[0]} only: {len(only[0])} {only[0]}",
-              f"First action succeeded for {planners[1]} only: {len(only[1])} {only[1]}",
+    wins = [len(set(x.success) - set(y.success)) for x, y in ((a, b), (b, a))]
+    chance = binomtest(wins[0], sum(wins)).pvalue if sum(wins) else 1.0
+    lines += ["", f"First action succeeded for {planners[0]} only: {len(only[0])} {only[0]}", "",
+              f"First action succeeded for {planners[1]} only: {len(only[1])} {only[1]}", "",
               f"Success {len(a.success)}/{n} ({100 * len(a.success) / n:.1f} %) against {len(b.success)}/{n} "
-              f"({100 * len(b.success) / n:.1f} %): {100 * (len(a.success) - len(b.success)) / n:+.1f} points"]
+              f"({100 * len(b.success) / n:.1f} %): {100 * (len(a.success) - len(b.success)) / n:+.1f} points", "",
+              f"Reached by one planner only: {planners[0]} {wins[0]}, {planners[1]} {wins[1]} "
+              f"(exact two-sided sign test: p = {chance:.3f})"]
     return "\n".join(lines)
 
 

@@ -514,6 +514,7 @@ def test_planner_pairs_counts_rescues_undos_and_stops_on_paired_tasks(tmp_path):
     assert "| failed, ended by: predicted-gain stop | 1 | 0 |" in text
     assert "| failed, ended by: step budget used | 0 | 1 |" in text
     assert "First action succeeded for proposals only: 1 [1]" in text
-    assert text.endswith("Success 1/2 (50.0 %) against 0/2 (0.0 %): +50.0 points")
+    assert "Success 1/2 (50.0 %) against 0/2 (0.0 %): +50.0 points" in text
+    assert text.endswith("Reached by one planner only: semantic 1, proposals 0 (exact two-sided sign test: p = 1.000)")
     with pytest.raises(ValueError, match="no task that both"):
         summary([path], ("semantic", "random"))
