@@ -15,7 +15,9 @@ names: ``semantic`` (goal-image proposals + model, with the goal-image prior of 
 ``--sequence-tasks`` tasks; ``random`` on the first ``--random-tasks``). It prints and
 writes success rate, success after the first action (each semantic run is judged on
 simulator truth after every action, kept per row in ``after_actions`` with the pixels
-still differing from the goal), the moved object's final error, planning time per
+still differing from the goal, the plan's predicted cost, the observed cost before and
+after it and, for a model's plan, the squared error of its predicted end state against the
+observed one), the moved object's final error, planning time per
 replanning and model rollouts per replanning. ``--optimiser-budgets`` adds the iCEM-vs-CEM comparison
 at equal final cost: both optimisers on the same first planning problem of each task
 at several sample budgets, reporting the predicted cost each reaches.
@@ -78,7 +80,8 @@ def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConf
         trajectory = VisualMPC(env, model, image, cfg, observe=lambda: judge(env, goal)).run(goal["seed"])
         plan_seconds, rollouts, steps = trajectory.plan_seconds, trajectory.rollouts, len(trajectory.actions) - 1
         after_actions = [{"differing_pixels": a["differing_pixels_after"],
-                          **{k: a[k] for k in ("predicted_cost", "observed_cost_before")},
+                          **{k: a[k] for k in ("predicted_cost", "observed_cost_before", "observed_cost_after")},
+                          **{k: a[k] for k in ("predicted_final_error",) if k in a},
                           **{k: a["observed"][k] for k in ("success", "moved_object_error", "max_other_error")}}
                          for a in trajectory.semantic_actions if "observed" in a]
         stop_reason = trajectory.stop_reason

@@ -214,7 +214,8 @@ class VisualMPC:
                 trajectory.stop_reason = "step budget used"
                 return
             differing = differing_pixels()
-            trajectory.semantic_actions[-1]["differing_pixels_after"] = differing
+            trajectory.semantic_actions[-1].update(differing_pixels_after=differing,
+                                                   observed_cost_after=trajectory.costs[-1])
             if self.observe is not None:
                 trajectory.semantic_actions[-1]["observed"] = self.observe()
             if trajectory.costs[-1] < best - 1e-9:
@@ -243,6 +244,10 @@ class VisualMPC:
             self._act(trajectory, movement.action, predicted[k] if k < len(predicted) else None)
 
         perform(self.env, result.movements, act)
+        if result.predicted is not None:
+            # How far what happened is from what the plan predicted: the model's surprise at the end state.
+            observed = torch.from_numpy(trajectory.frames[-1]).permute(2, 0, 1).float() / 255
+            trajectory.semantic_actions[-1]["predicted_final_error"] = float(((result.predicted[-1] - observed) ** 2).mean())
         return True
 
     def _run_random(self, trajectory: Trajectory, rng: np.random.Generator) -> None:

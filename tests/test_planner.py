@@ -384,12 +384,16 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
     above = np.array([0.0, 0.0, 0.12])  # closes on air over the object: grasps nothing, moves nothing
     missed = replace(scripted, grasp_point=scripted.grasp_point + above, target_point=scripted.target_point + above)
     plans = iter([missed, scripted])
+    black = torch.zeros(1, 3, *env.config.image_size)  # the second plan "predicts" a black end state
 
     def next_plan(planner, env, frame):
         from collect.hierarchy import elementary_movements
 
         action = next(plans, None)  # then: the heap looks empty
-        return None if action is None else SemanticPlan(action, elementary_movements(env, action), None, float("nan"), 0, 0.0, [])
+        if action is None:
+            return None
+        predicted = None if action is missed else black
+        return SemanticPlan(action, elementary_movements(env, action), predicted, float("nan"), 0, 0.0, [])
 
     monkeypatch.setattr(SemanticPlanner, "central_proposal", next_plan)
     trajectory = VisualMPC(env, None, read_goal_image(path, env.config.image_size), MPCConfig(planner="proposals"),
@@ -399,6 +403,10 @@ def test_a_run_goes_on_after_a_failed_first_action(goal_task, monkeypatch):
     assert first["grasp_point"] == list(missed.grasp_point)
     assert not first["observed"]["success"] and second["observed"]["success"]  # judged after each action
     assert second["differing_pixels_after"] < first["differing_pixels_after"]
+    assert first["observed_cost_after"] == second["observed_cost_before"]
+    assert second["observed_cost_after"] == trajectory.costs[-1] < first["observed_cost_after"]
+    assert "predicted_final_error" not in first  # nothing was predicted
+    assert second["predicted_final_error"] == pytest.approx(float(((trajectory.frames[-1] / 255) ** 2).mean()), rel=1e-5)
     assert trajectory.stop_reason == "the scene looks like the goal image"  # not asked for a third plan
     assert judge(env, goal)["success"]
     env.close()
