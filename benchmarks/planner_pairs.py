@@ -1,7 +1,7 @@
 """Two planners compared task by task, read from benchmark runs: where each one's first
-action succeeded and the other's did not, what later actions rescued or undid, and how
-the runs that failed ended, and whether the difference in success is more than chance
-(an exact sign test on the tasks only one of them reached).
+action succeeded and the other's did not, what later actions rescued or undid, how the
+failed runs ended, and whether the difference in success is more than chance (an exact
+sign test on the tasks only one of them reached).
 
     python -m benchmarks.planner_pairs RUN/results.jsonl [RUN2/results.jsonl ...] [--planners semantic,proposals]
 
