@@ -3,7 +3,7 @@ model and scored with other goal costs; their executed outcomes are read from th
 
     PYTHONPATH=. python docs/results/cost_ranking/variants/probe.py \
         docs/results/cost_ranking/stage4_model/candidates.jsonl GOALS costs_1000.jsonl [--samples 4]
-    python docs/results/cost_ranking/variants/replay.py costs_1000.jsonl
+    PYTHONPATH=. python docs/results/cost_ranking/variants/replay.py costs_1000.jsonl
 
 GOALS is a folder for (or with) the tasks' goals (benchmarks.visual_mpc.goals). The candidates
 are drawn as the probe drew them, with target proposals 3 px wide (the default then).

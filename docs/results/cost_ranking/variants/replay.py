@@ -1,6 +1,6 @@
 """Rankings replayed offline from recorded candidates (a probe's candidates.jsonl or probe.py's output).
 
-    python docs/results/cost_ranking/variants/replay.py FILE [--weights]
+    PYTHONPATH=. python docs/results/cost_ranking/variants/replay.py FILE [--weights]
 
 Per cost: how often the candidate it ranks first succeeds, with and without the goal-image
 prior at the planner's weight 1, and the mean rank correlation with the real error. With
@@ -13,6 +13,8 @@ import json
 
 import numpy as np
 from scipy.stats import spearmanr
+
+from planner.semantic import with_prior
 
 
 def tasks(path: str) -> list[list[dict]]:
@@ -30,9 +32,9 @@ def first_ranked(candidates: list[dict], cost: str, grasp_weight: float, target_
     """The first-ranked candidate (the centre, candidate 0, unless beaten by ``margin``) and the rank correlation."""
     predicted = np.array([c[cost] for c in candidates])
     thetas = np.array([c["theta"] for c in candidates])
-    squared = ((thetas[:, :4] - thetas[0, :4]) / 0.1) ** 2  # the planner's PRIOR_LENGTH
-    objective = predicted + np.median(predicted) * (grasp_weight * squared[:, :2].sum(1) +
-                                                     target_weight * squared[:, 2:].sum(1))
+    scale = float(np.median(predicted))
+    objective = with_prior(predicted, thetas, thetas[0, :2], grasp_weight, scale)
+    objective = with_prior(objective, thetas[:, 2:], thetas[0, 2:4], target_weight, scale)
     best = int(np.argmin(objective))
     if margin and not predicted[best] < (1 - margin) * predicted[0]:
         best = 0
