@@ -197,6 +197,33 @@ def test_a_saved_state_restores_every_part_of_training(episode_dir, tmp_path):
     assert len(moments) == len(restored) > 0 and all(torch.equal(a, b) for a, b in zip(moments, restored))
 
 
+def test_any_windows_are_mixed_in_at_steps_a_resumed_run_repeats(episode_dir, tmp_path):
+    from vpgo.train import is_any_window_step, setup, training_batches
+
+    cfg = run_config(episode_dir, tmp_path / "run", windows="action", horizon=20, batch_size=2, any_windows=0.25)
+    assert [is_any_window_step(cfg, s) for s in range(8)] == [False, False, False, True] * 2
+
+    def first_frames_and_lengths(state, steps):
+        batches, seen = training_batches(state), []
+        for _ in range(steps):
+            batch = next(batches)
+            seen.append((batch["images"].shape[1], batch["images"][:, 0].sum().item()))
+            state.step += 1
+        return seen
+
+    straight = first_frames_and_lengths(setup(cfg), 8)
+    assert [length for length, _ in straight] == [22, 22, 22, 12] * 2  # 2 context + 20 or 10 predicted
+    assert len({first for length, first in straight if length == 12}) == 2  # not the same windows each time
+    interrupted = setup(cfg)
+    first_frames_and_lengths(interrupted, 5)
+    assert (interrupted.epoch, interrupted.batch_in_epoch) == (3, 1)  # one sampler batch per epoch here
+    again = setup(cfg)
+    again.step, again.epoch, again.batch_in_epoch = interrupted.step, interrupted.epoch, interrupted.batch_in_epoch
+    assert first_frames_and_lengths(again, 3) == straight[5:]
+    with pytest.raises(ValueError, match="--any-windows"):
+        replace(cfg, windows="any")
+
+
 def test_fine_tune_starts_from_the_checkpoint(episode_dir, tmp_path):
     train(run_config(episode_dir, tmp_path / "pre", steps=2))
     pretrained = model_from_checkpoint(tmp_path / "pre" / "final.pt")

@@ -84,6 +84,8 @@ TRAIN_HELP = {
     "val_samples": "prior samples per validation window (logs best minus average)",
     "cache": "keep decoded episodes in memory",
     "windows": "action: one window per semantic action, from the two frames before it",
+    "any_windows": "with --windows action: this fraction of the steps trains on 10-frame windows from any start "
+                   "(the paper's protocol) instead",
     "curriculum": "steps over which the trained horizon grows from 10 frames to --horizon",
     "own_frames": "scheduled sampling: probability of feeding back the model's own prediction",
     "own_frames_ramp": "steps over which --own-frames rises from 0",

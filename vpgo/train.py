@@ -16,7 +16,9 @@ model's own last prediction with this probability, ramped up from 0 over
 ``own_frames_ramp`` steps); ``change_weight`` (pixels where the true frame differs
 from the last context frame weigh 1 + change_weight in the L1, normalised by the mean
 weight); ``free_bits`` (nats per frame: the KL of a step counts at least this much, so
-the latent is not pushed to carry nothing).
+the latent is not pushed to carry nothing); ``any_windows`` (with ``windows="action"``, this
+fraction of the steps trains on the paper's windows instead: 10 predicted frames from any
+start, so the model also sees context frames taken mid-action, with the object already held).
 
 Scalars (losses, KL, validation PSNR) go to ``metrics.jsonl`` and to TensorBoard event
 files in the run directory (``tensorboard --logdir runs/``), with a picture of validation
@@ -36,7 +38,7 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, DistributedSampler
+from torch.utils.data import DataLoader, DistributedSampler, default_collate
 from tqdm import tqdm
 
 from collect.dataset import EpisodeDataset
@@ -78,6 +80,7 @@ class TrainConfig:
     carry: bool = False  # the carry path (vpgo.carry) through the training episodes' one camera; may be added by --init
     encoder: str | None = None  # override the named config's encoder (ablation A2)
     windows: str = "any"  # any | action: one window per semantic action
+    any_windows: float = 0.0  # with windows="action": fraction of steps on 10-frame windows from any start
     curriculum: int = 0  # steps over which the trained horizon grows from 10 frames to horizon
     own_frames: float = 0.0  # scheduled sampling: probability of feeding the model's own prediction
     own_frames_ramp: int = 0  # steps over which that probability rises from 0
@@ -91,6 +94,11 @@ class TrainConfig:
     def __post_init__(self):
         if self.config not in CONFIGS:
             raise ValueError(f"--config must be one of {sorted(CONFIGS)}, got {self.config!r}")
+        if not 0 <= self.any_windows < 1:
+            raise ValueError(f"--any-windows must be a fraction in [0, 1), got {self.any_windows}")
+        if self.any_windows and self.windows != "action":
+            raise ValueError("--any-windows mixes windows from any start into --windows action; "
+                             f"got --windows {self.windows}")
         if not 0 <= self.own_frames <= 1:
             raise ValueError(f"--own-frames must be a probability in [0, 1], got {self.own_frames}")
         if min(self.curriculum, self.own_frames_ramp, self.change_weight, self.free_bits) < 0:
@@ -131,6 +139,12 @@ def trained_length(cfg: TrainConfig, step: int) -> int:
     """Frames of the window trained at ``step``: the curriculum's horizon plus the context."""
     short = min(10, cfg.horizon)
     return cfg.context + short + round((cfg.horizon - short) * ramp(step, cfg.curriculum))
+
+
+def is_any_window_step(cfg: TrainConfig, step: int) -> bool:
+    """Whether optimiser step ``step`` (from 0) trains on a window from any start: an evenly
+    spread ``cfg.any_windows`` of the steps, fixed by the step so that a resumed run agrees."""
+    return math.floor((step + 1) * cfg.any_windows) > math.floor(step * cfg.any_windows)
 
 
 def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int = 0) -> dict[str, torch.Tensor]:
@@ -222,6 +236,7 @@ class TrainingState:
     train_set: EpisodeDataset
     val_set: EpisodeDataset
     sampler: DistributedSampler
+    any_set: EpisodeDataset | None  # the training split's 10-frame windows from any start (cfg.any_windows)
     step: int = 0
     epoch: int = 0
     batch_in_epoch: int = 0
@@ -245,6 +260,8 @@ def setup(cfg: TrainConfig) -> TrainingState:
                                cache=cfg.cache, starts=cfg.windows, lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
                              object_masks=True, starts=cfg.windows, lerobot=cfg.lerobot)
+    any_set = EpisodeDataset(list(cfg.data), "train", cfg.context, min(10, cfg.horizon), model_cfg.image_size,
+                             cache=cfg.cache, lerobot=cfg.lerobot) if cfg.any_windows else None
     if len(train_set) < cfg.batch_size * world:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
@@ -258,7 +275,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
     net = DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None) \
         if world > 1 else model
     state = TrainingState(cfg, device, precision, rank, world, model, torch.compile(net) if cfg.compile else net,
-                          optimizer, scheduler, scaler, train_set, val_set, sampler)
+                          optimizer, scheduler, scaler, train_set, val_set, sampler, any_set)
     if cfg.resume:
         path = Path(cfg.out) / "checkpoint.pt"
         saved = load_checkpoint(path, device)
@@ -312,8 +329,27 @@ def train_step(state: TrainingState, batch: dict) -> tuple[dict[str, torch.Tenso
     state.scaler.update()
     state.scheduler.step()
     state.step += 1
-    state.batch_in_epoch += 1
     return terms, float(grad_norm)
+
+
+def training_batches(state: TrainingState):
+    """Batches from ``state.step`` on: the sampler's windows epoch after epoch, with a batch of
+    ``state.any_set`` drawn at every step that ``is_any_window_step`` picks. ``state.epoch`` and
+    ``state.batch_in_epoch`` count the sampler's batches handed out, so a checkpoint resumes there."""
+    cfg = state.cfg
+    batches_per_epoch = len(state.sampler) // cfg.batch_size
+    while True:
+        state.sampler.set_epoch(state.epoch)
+        indices = list(state.sampler)[state.batch_in_epoch * cfg.batch_size: batches_per_epoch * cfg.batch_size]
+        for batch in DataLoader(state.train_set, batch_size=cfg.batch_size, sampler=indices,
+                                num_workers=cfg.workers, drop_last=True):
+            while is_any_window_step(cfg, state.step):
+                draw = torch.Generator().manual_seed(cfg.seed + state.world * state.step + state.rank)
+                picks = torch.randint(len(state.any_set), (cfg.batch_size,), generator=draw).tolist()
+                yield default_collate([state.any_set[i] for i in picks])
+            state.batch_in_epoch += 1
+            yield batch
+        state.epoch, state.batch_in_epoch = state.epoch + 1, 0
 
 
 def train(cfg: TrainConfig) -> dict:
@@ -341,37 +377,28 @@ def train(cfg: TrainConfig) -> dict:
                desc="train")
     metrics: dict = {}
     start_time, start_step = time.perf_counter(), state.step
-    batches_per_epoch = len(state.sampler) // cfg.batch_size
     try:
+        batches = training_batches(state)  # advanced only for a step that will be trained, so a checkpoint counts it
         while state.step < cfg.steps and stop["signal"] is None:
-            state.sampler.set_epoch(state.epoch)
-            indices = list(state.sampler)[state.batch_in_epoch * cfg.batch_size: batches_per_epoch * cfg.batch_size]
-            loader = DataLoader(state.train_set, batch_size=cfg.batch_size, sampler=indices,
-                                num_workers=cfg.workers, drop_last=True)
-            for batch in loader:
-                terms, grad_norm = train_step(state, {k: v.to(state.device, non_blocking=True)
-                                                      for k, v in batch.items()})
-                step = state.step
-                bar.update(1)
-                if step % cfg.log_every == 0 or step == cfg.steps:
-                    elapsed = time.perf_counter() - start_time
-                    metrics = {"step": step, **{k: v.item() for k, v in terms.items()}, "grad_norm": grad_norm,
-                               "lr": state.scheduler.get_last_lr()[0],
-                               "samples_per_s": (step - start_step) * cfg.batch_size * state.world / elapsed}
-                    bar.set_postfix(loss=f"{metrics['loss']:.4f}", l1=f"{metrics['l1']:.4f}")
-                if state.main and state.val_set.windows and (step % cfg.val_every == 0 or step == cfg.steps):
-                    scores, picture = validate(state.model, val_loader, cfg.context, state.device, cfg.val_windows,
-                                               cfg.val_samples)
-                    metrics.update(scores)
-                    log.image("validation/truth_over_prediction", picture, step)
-                if state.main and metrics.get("step") == step:
-                    log.scalars(metrics)
-                if step % cfg.checkpoint_every == 0:
-                    save(state, out / "checkpoint.pt")
-                if step >= cfg.steps or stop["signal"] is not None:
-                    break
-            else:
-                state.epoch, state.batch_in_epoch = state.epoch + 1, 0
+            terms, grad_norm = train_step(state, {k: v.to(state.device, non_blocking=True)
+                                                  for k, v in next(batches).items()})
+            step = state.step
+            bar.update(1)
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                elapsed = time.perf_counter() - start_time
+                metrics = {"step": step, **{k: v.item() for k, v in terms.items()}, "grad_norm": grad_norm,
+                           "lr": state.scheduler.get_last_lr()[0],
+                           "samples_per_s": (step - start_step) * cfg.batch_size * state.world / elapsed}
+                bar.set_postfix(loss=f"{metrics['loss']:.4f}", l1=f"{metrics['l1']:.4f}")
+            if state.main and state.val_set.windows and (step % cfg.val_every == 0 or step == cfg.steps):
+                scores, picture = validate(state.model, val_loader, cfg.context, state.device, cfg.val_windows,
+                                           cfg.val_samples)
+                metrics.update(scores)
+                log.image("validation/truth_over_prediction", picture, step)
+            if state.main and metrics.get("step") == step:
+                log.scalars(metrics)
+            if step % cfg.checkpoint_every == 0:
+                save(state, out / "checkpoint.pt")
         save(state, out / "checkpoint.pt")
         if state.step >= cfg.steps:
             save(state, out / "final.pt")
