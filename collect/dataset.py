@@ -21,6 +21,7 @@ never depends on which other files are present.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import os
 import warnings
@@ -110,7 +111,7 @@ class EpisodeDataset(Dataset):
             raise ValueError(f"split must be one of {tuple(SPLITS)}, got {split!r}")
         if starts not in WINDOW_STARTS:
             raise ValueError(f"--windows must be one of {WINDOW_STARTS}, got {starts!r}")
-        self.window, self.context = context + horizon, context
+        self.context = context
         self.image_size, self.cache, self.object_masks = image_size, cache, object_masks
         folders = [s for s in sources if is_lerobot_folder(s)]
         files = [p for p in find_episode_files([s for s in sources if s not in folders])
@@ -134,15 +135,26 @@ class EpisodeDataset(Dataset):
                                           _action_starts(semantic[ep.index]) if ep.index in semantic else (),
                                           True, (folder, ep))
                               for ep in folder.episodes if split == "all" or split_of(ep.name) == split]
+        self._stride, self._pid, self._handles, self._memory = stride, os.getpid(), {}, {}
+        self._set_windows(horizon, starts)
+
+    def _set_windows(self, horizon: int, starts: str) -> None:
+        self.window = self.context + horizon
         if starts == "any":
             self.windows = [(i, start) for i, ep in enumerate(self.episodes)
-                            for start in range(0, ep.length - self.window + 1, stride)]
+                            for start in range(0, ep.length - self.window + 1, self._stride)]
         else:
             self.windows = [(i, start) for i, ep in enumerate(self.episodes)
-                            for start in ([a + 1 - context for a in ep.action_starts] or [0])
+                            for start in ([a + 1 - self.context for a in ep.action_starts] or [0])
                             if 0 <= start and start + self.window <= ep.length]
         self.too_short = sum(ep.length < self.window for ep in self.episodes)  # episodes with no window
-        self._pid, self._handles, self._memory = os.getpid(), {}, {}
+
+    def with_windows(self, horizon: int, starts: str = "any") -> EpisodeDataset:
+        """The same episodes, open files and decoded cache, in windows of ``context + horizon``
+        frames from ``starts``: no file is read again."""
+        other = copy.copy(self)
+        other._set_windows(horizon, starts)
+        return other
 
     def __len__(self) -> int:
         return len(self.windows)

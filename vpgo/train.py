@@ -130,6 +130,9 @@ def lr_factor(cfg: TrainConfig, step: int) -> float:
 CHANGED = 0.05  # a pixel has changed when a channel differs from the last context frame by this much
 
 
+PAPER_HORIZON = 10  # frames predicted in the paper's training windows: the curriculum's start and --any-windows
+
+
 def ramp(step: int, steps: int) -> float:
     """0 -> 1 linearly over ``steps`` (1 at once when steps is 0)."""
     return 1.0 if steps <= 0 else min(1.0, step / steps)
@@ -137,7 +140,7 @@ def ramp(step: int, steps: int) -> float:
 
 def trained_length(cfg: TrainConfig, step: int) -> int:
     """Frames of the window trained at ``step``: the curriculum's horizon plus the context."""
-    short = min(10, cfg.horizon)
+    short = min(PAPER_HORIZON, cfg.horizon)
     return cfg.context + short + round((cfg.horizon - short) * ramp(step, cfg.curriculum))
 
 
@@ -260,8 +263,7 @@ def setup(cfg: TrainConfig) -> TrainingState:
                                cache=cfg.cache, starts=cfg.windows, lerobot=cfg.lerobot)
     val_set = EpisodeDataset(list(cfg.data), "val", cfg.context, cfg.horizon, model_cfg.image_size,
                              object_masks=True, starts=cfg.windows, lerobot=cfg.lerobot)
-    any_set = EpisodeDataset(list(cfg.data), "train", cfg.context, min(10, cfg.horizon), model_cfg.image_size,
-                             cache=cfg.cache, lerobot=cfg.lerobot) if cfg.any_windows else None
+    any_set = train_set.with_windows(min(PAPER_HORIZON, cfg.horizon)) if cfg.any_windows else None
     if len(train_set) < cfg.batch_size * world:
         raise ValueError(f"--data {' '.join(cfg.data)}: {len(train_set)} training windows of "
                          f"{cfg.context + cfg.horizon} frames, fewer than one batch ({cfg.batch_size} x {world})")
