@@ -2,7 +2,7 @@
 # Reproduce the shipped default model (vpgo/weights/vpgo_small_grasp.pt) from scratch,
 # and the example sequences shipped beside it. See docs/model-card.md. On 2 cores: the
 # collection about 75 min alone, stage 1 about 10 min, stage 2 about 60 min (4.5 s per step
-# at 43 frames with scheduled sampling), stage 3 about 45 min, stage 4 about 50 min.
+# at 43 frames with scheduled sampling), stage 3 about 45 min, stage 4 about 50 min, stage 5 about 17 min.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 OUT=${OUT:-outputs/default_model}
@@ -43,7 +43,16 @@ mkdir -p "$OUT/grasp1555" && ln -sf ../grasp/episode_00{0000..1554}.hdf5 "$OUT/g
     --carry --windows action --horizon 43 --curriculum 0 --own-frames 0.9 --own-frames-ramp 300 \
     --change-weight 4 --free-bits 1 --precision auto --batch-size 8 --steps 600 --lr 3e-4 --min-lr 1e-5 \
     --checkpoint-every 50 --val-every 200 --val-windows 32 --cache --out "$OUT/stage4"
-"$BIN/python" -m vpgo.export "$OUT/stage4/final.pt" vpgo/weights/vpgo_small_grasp.pt
+# Stage 5, on the first 1843 episodes: a quarter of the steps (evenly spread) on the paper's
+# windows (2 context frames, 10 predicted, starting anywhere, so the context can show the object
+# already held), the rest on whole actions as before; the own frame fed back with probability
+# 0.9, lr 1e-4 warmed up over 50 steps, cosine-decayed to 1e-5. About 17 min on 2 cores in fp32.
+"$BIN/collect-episodes" --n 1843 --out "$OUT/grasp" --seed 0
+"$BIN/train-vpgo" --data "$OUT/grasp" --config small --init "$OUT/stage4/final.pt" \
+    --carry --windows action --horizon 43 --any-windows 0.25 --curriculum 0 --own-frames 0.9 --own-frames-ramp 0 \
+    --change-weight 4 --free-bits 1 --precision auto --batch-size 8 --steps 300 --lr 1e-4 --warmup 50 --min-lr 1e-5 \
+    --checkpoint-every 50 --val-every 150 --val-windows 32 --cache --out "$OUT/stage5"
+"$BIN/python" -m vpgo.export "$OUT/stage5/final.pt" vpgo/weights/vpgo_small_grasp.pt
 mkdir -p examples/sequences
 for name in episode_000043 episode_000048 episode_000068 episode_000071; do  # test split: never trained on
     cp "$OUT/grasp/$name.hdf5" examples/sequences/

@@ -36,7 +36,7 @@ def test_shipped_model_is_small_weights_only_and_follows_its_actions():
         return psnr(model.predict(images[:, :2], actions, 1, states)[:, 0], future).mean().item()
 
     # Its own actions predict the episodes better than another episode's, and better than
-    # holding the last context frame (measured: 22.9 dB against 17.2 and 19.3).
+    # holding the last context frame (measured with stage 5: 23.3 dB against 17.2 and 19.3).
     ours, shuffled = score(actions), score(actions.roll(1, 0))
     copy = psnr(images[:, 1:2].expand_as(future), future).mean().item()
     assert ours > shuffled + 3 and ours > copy + 2, (ours, shuffled, copy)
@@ -65,7 +65,7 @@ def test_example_goal_is_reachable_and_recorded_with_the_arm_back_and_the_heap_a
 
 def test_shipped_model_predicts_the_example_goal_better_than_no_change():
     """The scripted action's predicted last frame is closer to the goal image than the start frame
-    (measured: 24.4 dB against 23.2, average of 8 samples)."""
+    (measured with stage 5: 23.9 dB against 23.2, stage 4 24.3; average of 4 samples)."""
     from collect.hierarchy import elementary_movements
     from planner.predictor import Imagination
     from planner.semantic import movement_batch
