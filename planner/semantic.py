@@ -43,7 +43,7 @@ class SemanticPlannerConfig:
     # from the proposals' centre. 0 ranks by the model alone: on benchmarks.cost_ranking's 20
     # tasks the stage-3 model's first-ranked candidate succeeds on 8, with 1 on 14, in closed
     # loop after the first action on 9 and 15 (docs/results/visual_mpc/goal_prior/); the
-    # shipped stage-4 model's on 15 either way (docs/results/cost_ranking/stage4_model/).
+    # stage-4 model's on 15 either way (docs/results/cost_ranking/stage4_model/).
     prior_weight: float = 1.0
 
 
