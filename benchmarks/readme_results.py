@@ -92,22 +92,26 @@ def experiments() -> list[str]:
     return parts
 
 
-# The closed-loop runs the headline reports: (folder, its seeds and which model, where not the shipped one)
-PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them; stage 4"),
-                 ("visual_mpc/heldout_2000", "2000-2039, the stop's ratio chosen on them (run at ratio 1); stage 4"),
-                 ("visual_mpc/heldout_3000", "3000-3039, run without the stop, seen before its ratio was chosen; stage 4"),
-                 ("visual_mpc/heldout_4000", "4000-4039, never used to choose; stage 4"),
-                 ("visual_mpc/heldout_5000", "5000-5039, never used to choose; stage 4"),
-                 ("visual_mpc/heldout_6000", "6000-6039, never used to choose; stage 4"),
-                 ("visual_mpc/target_opening/before_7000", "7000-7039, never used to choose; stage 4"),
-                 ("visual_mpc/heldout_7000", "7000-7039, the same with target proposals 2 px wide; stage 4"),
-                 ("visual_mpc/heldout_8000", "8000-8039, never used to choose, target proposals 2 px wide; stage 4"),
-                 ("visual_mpc/heldout_9000", "9000-9039, never used to choose, target proposals 2 px wide; stage 4"),
-                 ("visual_mpc/heldout_10000", "10000-10039, never used to choose, target proposals 2 px wide; stage 4"),
-                 ("visual_mpc/heldout_12000/stage4_model", "12000-12039, stage 5 was chosen to ship on them; stage 4"),
-                 ("visual_mpc/heldout_12000", "12000-12039, the same tasks; stage 5 (shipped)"),
-                 ("visual_mpc/heldout_13000/stage4_model", "13000-13039, never used to choose; stage 4"),
-                 ("visual_mpc/heldout_13000", "13000-13039, the same tasks; stage 5 (shipped)"))
+# The closed-loop runs the headline reports: (folder, its seeds, the model it ran). Stage 4 was
+# shipped before stage 5; the older runs' summaries name only the weights' path, which both shared.
+PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them", "stage 4"),
+                 ("visual_mpc/heldout_2000", "2000-2039, the stop's ratio chosen on them (run at ratio 1)", "stage 4"),
+                 ("visual_mpc/heldout_3000", "3000-3039, run without the stop, seen before its ratio was chosen",
+                  "stage 4"),
+                 ("visual_mpc/heldout_4000", "4000-4039, never used to choose", "stage 4"),
+                 ("visual_mpc/heldout_5000", "5000-5039, never used to choose", "stage 4"),
+                 ("visual_mpc/heldout_6000", "6000-6039, never used to choose", "stage 4"),
+                 ("visual_mpc/target_opening/before_7000", "7000-7039, never used to choose", "stage 4"),
+                 ("visual_mpc/heldout_7000", "7000-7039, the same with target proposals 2 px wide", "stage 4"),
+                 ("visual_mpc/heldout_8000", "8000-8039, never used to choose, target proposals 2 px wide", "stage 4"),
+                 ("visual_mpc/heldout_9000", "9000-9039, never used to choose, target proposals 2 px wide",
+                  "stage 4"),
+                 ("visual_mpc/heldout_10000", "10000-10039, never used to choose, target proposals 2 px wide",
+                  "stage 4"),
+                 ("visual_mpc/heldout_12000/stage4_model", "12000-12039, stage 5 was chosen to ship on them", "stage 4"),
+                 ("visual_mpc/heldout_12000", "12000-12039, the same tasks", "stage 5 (shipped)"),
+                 ("visual_mpc/heldout_13000/stage4_model", "13000-13039, never used to choose", "stage 4"),
+                 ("visual_mpc/heldout_13000", "13000-13039, the same tasks", "stage 5 (shipped)"))
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
 
 
@@ -115,7 +119,7 @@ def headline() -> str:
     """The README's table: planning success with and without the model, and the prediction's
     object PSNR against copy-last-frame at the final goal."""
     lines = ["| goal tasks (seeds) | " + " | ".join(HEADLINE_PLANNERS.values()) + " |", "|---" * 4 + "|"]
-    for folder, seeds in PLANNING_RUNS:
+    for folder, seeds, model in PLANNING_RUNS:
         run = _load(f"{folder}/summary.json")
         if run is None:
             continue
@@ -123,7 +127,7 @@ def headline() -> str:
         for planner in HEADLINE_PLANNERS:
             rows = [r for r in run["rows"] if r["planner"] == planner]
             cells.append(f"{sum(r['success'] for r in rows)}/{len(rows)}" if rows else "-")
-        lines.append(f"| {seeds} | " + " | ".join(cells) + " |")
+        lines.append(f"| {seeds}; {model} | " + " | ".join(cells) + " |")
     evaluation = _load("evaluation/metrics.json")
     if evaluation:
         p, results = evaluation["protocol"], evaluation["results"]
