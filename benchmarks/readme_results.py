@@ -112,6 +112,8 @@ PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them", "stage
                  ("visual_mpc/heldout_12000", "12000-12039, the same tasks", "stage 5 (shipped)"),
                  ("visual_mpc/heldout_13000/stage4_model", "13000-13039, never used to choose", "stage 4"),
                  ("visual_mpc/heldout_13000", "13000-13039, the same tasks", "stage 5 (shipped)"))
+# The largest draw of the 5000-episode collection's test split (48-window draws differ by up to 0.8 dB).
+HEADLINE_EVALUATION = "evaluation/test_split_5000/sequences_128"
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
 
 
@@ -128,11 +130,13 @@ def headline() -> str:
             rows = [r for r in run["rows"] if r["planner"] == planner]
             cells.append(f"{sum(r['success'] for r in rows)}/{len(rows)}" if rows else "-")
         lines.append(f"| {seeds}; {model} | " + " | ".join(cells) + " |")
-    evaluation = _load("evaluation/metrics.json")
+    evaluation = _load(f"{HEADLINE_EVALUATION}/metrics.json")
     if evaluation:
         p, results = evaluation["protocol"], evaluation["results"]
-        lines += ["", f"Prediction at the last frame of whole actions ({p['sequences']} test windows, average of "
-                  f"{p['samples']} samples, dB; `docs/results/evaluation/`):", "",
+        lines += ["", f"Prediction at the last frame of whole actions ({p['sequences']} windows from "
+                  f"{p['episodes']} {p['split']} episodes of the 5000-episode collection, average of "
+                  f"{p['samples']} samples, dB; "
+                  f"`docs/results/{HEADLINE_EVALUATION}/`):", "",
                   "| | whole frame | object mask | where the object arrived | where it left |", "|---|---|---|---|---|"]
         for variant in ("model", "copy_last_frame", "shuffled_actions"):
             cells = [results[variant].get(m, {}).get("final_goal", {}).get("average")
