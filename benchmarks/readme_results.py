@@ -111,7 +111,8 @@ PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them", "stage
                  ("visual_mpc/heldout_12000/stage4_model", "12000-12039, stage 5 was chosen to ship on them", "stage 4"),
                  ("visual_mpc/heldout_12000", "12000-12039, the same tasks", "stage 5 (shipped)"),
                  ("visual_mpc/heldout_13000/stage4_model", "13000-13039, never used to choose", "stage 4"),
-                 ("visual_mpc/heldout_13000", "13000-13039, the same tasks", "stage 5 (shipped)"))
+                 ("visual_mpc/heldout_13000", "13000-13039, the same tasks", "stage 5 (shipped)"),
+                 ("visual_mpc/heldout_14000", "14000-14039, never used to choose", "stage 5 (shipped)"))
 # The largest draw of the 5000-episode collection's test split (48-window draws differ by up to 0.8 dB).
 HEADLINE_EVALUATION = "evaluation/test_split_5000/sequences_128"
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
