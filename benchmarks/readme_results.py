@@ -4,7 +4,8 @@
     python -m benchmarks.readme_results [--check]
 
 Reads sim_throughput.json, train_throughput.json, collect_500_grasp_summary.json,
-evaluation/metrics.json, visual_mpc/**/summary.json and experiments/*.md, and replaces the
+evaluation/metrics.json (and, for the README, evaluation/test_split_5000/sequences_128/metrics.json),
+visual_mpc/**/summary.json and experiments/*.md, and replaces the
 text between the ``<!-- results:start -->`` and ``<!-- results:end -->`` markers of README.md
 (the headline table) and docs/results.md (everything). With --check it only reports whether
 both are up to date.
