@@ -157,3 +157,24 @@ def test_pasting_along_the_path_moves_the_context_frames_object_to_where_it_is_d
     assert float(pasted[y, x]) > 0.5 > float(blob[y, x])  # the object is drawn where it is put
     far = ((xs - landed[0]) ** 2 + (ys - landed[1]) ** 2 > 15**2)
     torch.testing.assert_close(pasted[far], blob[far], atol=1e-4, rtol=0)  # the rest is the frame as it was
+
+
+def test_the_landing_ceiling_scores_each_run_from_the_others_only():
+    from benchmarks.landing_ceiling import arrived_scores
+
+    def run_frame(row: int) -> np.ndarray:  # grey box floor, the object white at rows row..row+2
+        frame = np.full((16, 16, 3), 128, np.uint8)
+        frame[row:row + 3, 4:7] = 255
+        return frame
+
+    frames = np.stack([run_frame(2), run_frame(2), run_frame(10)])  # two runs land alike, one elsewhere
+    arrived = np.all(frames == 255, axis=-1)
+    start = np.full((16, 16, 3), 128, np.uint8)
+    miss = 10 * np.log10(1 / (127 / 255) ** 2)  # grey where white was expected
+    half = 10 * np.log10(1 / (127 / 255 / 2) ** 2)  # the mean of one white and one grey
+    scores = arrived_scores(frames, arrived, start)
+    assert scores["sample"] == pytest.approx(((100 + miss) / 2 * 2 + miss) / 3, abs=1e-3)
+    assert scores["best_sample"] == pytest.approx((100 + 100 + miss) / 3, abs=1e-3)
+    assert scores["mean_image"] == pytest.approx((half * 2 + miss) / 3, abs=1e-3)
+    assert scores["median_image"] == pytest.approx(miss, abs=1e-3)  # of two, torch takes the lower: grey
+    assert scores["copy"] == pytest.approx(miss, abs=1e-3)
