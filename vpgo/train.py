@@ -154,7 +154,7 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     length = trained_length(cfg, step)
     images = batch["images"][:, :length]
     out = model(images, batch["actions"][:, : length - 1], batch["states"][:, :length], context=cfg.context,
-                own_frames=cfg.own_frames * ramp(step, cfg.own_frames_ramp), centring=batch["centring"])
+                own_frames=cfg.own_frames * ramp(step, cfg.own_frames_ramp), centring=batch.get("centring"))
     target = images[:, 1:]
     error = (out["frames"].float() - target).abs()
     plain = reconstruction = error.mean()
