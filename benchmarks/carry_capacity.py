@@ -10,7 +10,8 @@ known), the model's own rollout from the prior's mean (what planning sees), and 
 frame. A mechanism that cannot draw the arrived part when teacher-forced will not draw it
 in rollouts. For a carry model also ``pasted_along_path``: no model, the last context frame
 with its own pixels pasted along the carry path (:mod:`vpgo.carry`) in a window of
-``--paste-radius``, as if held; what the path's geometry alone allows.
+``--paste-radius``, as if held; what the path's geometry alone allows; and ``rollout_pasted``,
+the same paste over the rollout's frame instead (the model where nothing is carried).
 """
 
 from __future__ import annotations
@@ -35,14 +36,18 @@ from vpgo.model import CONTEXT_FRAMES
 
 
 def pasted_along_path(model, images: torch.Tensor, actions: torch.Tensor, states: torch.Tensor, context: int,
-                      radius: float) -> torch.Tensor:
-    """The last context frame (B, 3, H, W) with its pixels moved along the carry path to the last
-    predicted frame, blended in by a Gaussian window of ``radius`` pixels at the carry point."""
+                      radius: float, centring: torch.Tensor | None = None,
+                      base: torch.Tensor | None = None) -> torch.Tensor:
+    """``base`` (B, 3, H, W; default the last context frame) with the last context frame's pixels
+    moved along the carry path to the last predicted frame blended in by a Gaussian window of
+    ``radius`` pixels at the carry point."""
     cfg = model.cfg
-    path = carry_path(states[:, context - 1, :3], actions[:, context - 1:], cfg.camera, cfg.carry_lag, cfg.carry_sag)
+    path = carry_path(states[:, context - 1, :3], actions[:, context - 1:], cfg.camera, cfg.carry_lag, cfg.carry_sag,
+                      centring)
     last = images[:, context - 1]
+    base = last if base is None else base
     near = window(path["position"][:, -1], last.shape[-2:], radius) * path["carrying"][:, -1, None, None, None]
-    return last + near * (shift(last, path["displacement"][:, -1]) - last)
+    return base + near * (shift(last, path["displacement"][:, -1]) - base)
 
 
 @torch.no_grad()
@@ -50,16 +55,19 @@ def last_frame_scores(model, loader: DataLoader, context: int, paste_radius: flo
     """{variant: {region: mean PSNR}} at the last frame, over windows where the region is seen."""
     values: dict[str, dict[str, list]] = defaultdict(lambda: {"arrived": [], "left": []})
     for batch in loader:
-        images, actions, states = batch["images"], batch["actions"], batch["states"]
+        images, actions, states, centring = batch["images"], batch["actions"], batch["states"], batch["centring"]
         torch.manual_seed(0)
-        forced = model(images, actions, states, context=context)["frames"][:, -1]
-        rollout = model.predict(images[:, :context], actions, 1, states[:, :context], temperature=0.0)[:, 0, -1]
+        forced = model(images, actions, states, context=context, centring=centring)["frames"][:, -1]
+        rollout = model.predict(images[:, :context], actions, 1, states[:, :context], temperature=0.0,
+                                centring=centring)[:, 0, -1]
         truth = images[:, -1]
         arrived = batch["arrived_mask"][:, -1]
         regions = {"arrived": arrived, "left": batch["object_mask"][:, -1] & ~arrived}
         frames = {"teacher_forced": forced, "rollout": rollout, "copy_last_frame": images[:, context - 1]}
         if model.cfg.camera:
-            frames["pasted_along_path"] = pasted_along_path(model, images, actions, states, context, paste_radius)
+            frames["pasted_along_path"] = pasted_along_path(model, images, actions, states, context, paste_radius, centring)
+            frames["rollout_pasted"] = pasted_along_path(model, images, actions, states, context, paste_radius, centring,
+                                                         rollout)
         for variant, frame in frames.items():
             for region, mask in regions.items():
                 values[variant][region] += masked_psnr(frame, truth, mask).tolist()

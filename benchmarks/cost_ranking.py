@@ -37,7 +37,7 @@ from planner.cost import COSTS, goal_cost
 from planner.goals import judge, read_goal_image, run_semantic_action, start_episode
 from planner.mpc import MPCConfig, VisualMPC
 from planner.run import load_planning_model
-from planner.semantic import SemanticPlanner, movement_batch, with_prior
+from planner.semantic import SemanticPlanner, grasp_centrings, movement_batch, with_prior
 from sim.env import PandaHeapEnv
 from vpgo.device import PRECISIONS
 
@@ -75,7 +75,7 @@ def probe_task(env: PandaHeapEnv, model, goal_path: Path, goal: dict, cfg: MPCCo
     semantic = [planner.candidate(env, points, theta) for theta in thetas]
     movements = [elementary_movements(env, a) for a in semantic]
     predicted = mpc.imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch(movements),
-                                         env.ee_state())
+                                         env.ee_state(), grasp_centrings(env, semantic))
     predicted_costs = {kind: goal_cost(predicted, mpc.goal, kind, cfg.final_weight).numpy() for kind in COSTS}
     rows = []
     for i, action in enumerate(semantic):

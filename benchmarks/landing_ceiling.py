@@ -43,7 +43,7 @@ from collect.hierarchy import SemanticAction, elementary_movements
 from planner.goals import object_positions, perturbed_action, run_semantic_action, start_episode
 from planner.predictor import Imagination
 from planner.run import load_planning_model
-from planner.semantic import movement_batch
+from planner.semantic import grasp_centrings, movement_batch
 from sim.camera import project_points
 from sim.env import PandaHeapEnv
 from vpgo.device import resolve_precision
@@ -105,9 +105,9 @@ def run_repeat(env: PandaHeapEnv, goal: dict, repeat: int, jitter: float) -> dic
 def model_prediction(env: PandaHeapEnv, imagination: Imagination, goal: dict) -> torch.Tensor:
     """The last frame (3, H, W) that ``imagination`` predicts for ``goal``'s scripted action."""
     frames, actions = start_episode(env, goal["seed"])
-    movements = elementary_movements(env, SemanticAction.from_json(goal["action"]))
-    return imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch([movements]),
-                                env.ee_state())[0, 0, -1]
+    action = SemanticAction.from_json(goal["action"])
+    return imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch([elementary_movements(env, action)]),
+                                env.ee_state(), grasp_centrings(env, [action]))[0, 0, -1]
 
 
 def task_result(env: PandaHeapEnv, out: Path, goal: dict, repeats: int, jitter: float,

@@ -4,7 +4,11 @@ LeRobotDataset folders (``collect.lerobot``; a source directory with a ``meta/``
 A window is ``context + horizon`` consecutive frames with the actions between
 them. Items are dicts of tensors: ``images`` (L, 3, H, W) float32 in [0, 1],
 ``actions`` (L - 1, 5), ``states`` (L, 5), ``labels`` (L - 1,) int64 indices into
-``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's). With
+``ELEMENT_VOCABULARY`` (-1 where a file has none, as RoboNet's), ``centring`` (2,) the carry
+path's (m, world xy; :func:`vpgo.carry.carry_path`): from where the gripper first closes after
+the last context frame to the middle of what it closes on, read from the depth recorded at that
+frame (zero where the gripper is already closed there, does not close, or the file records no
+grasps or depth). With
 ``object_masks``, also ``object_mask`` (L, H, W) bool: the pixels of the objects that
 move in the window, where they are in each frame together with where they were at
 the last context frame (all false where a file has no segmentation), and ``arrived_mask``,
@@ -36,8 +40,11 @@ from torch.utils.data import Dataset
 
 from collect.episode_file import (EpisodeFileError, episode_length, open_episode, read_camera, read_frames,
                                   read_segmentation)
+from collect.grasp_sampler import centring_offset
 from collect.lerobot import LeRobotEpisode, LeRobotFolder, LeRobotKeys, is_lerobot_folder
-from sim.camera import CameraIntrinsics
+from sim.camera import CameraIntrinsics, pixel_points
+from sim.scene import SceneConfig
+from vpgo.carry import CLOSED
 
 WINDOW_STARTS = ("any", "action")
 SPLITS = {"train": (0.0, 0.9), "val": (0.9, 0.95), "test": (0.95, 1.0), "all": (0.0, 1.0)}
@@ -135,7 +142,7 @@ class EpisodeDataset(Dataset):
                                           _action_starts(semantic[ep.index]) if ep.index in semantic else (),
                                           True, (folder, ep))
                               for ep in folder.episodes if split == "all" or split_of(ep.name) == split]
-        self._stride, self._pid, self._handles, self._memory = stride, os.getpid(), {}, {}
+        self._stride, self._pid, self._handles, self._memory, self._centrings = stride, os.getpid(), {}, {}, {}
         self._set_windows(horizon, starts)
 
     def _set_windows(self, horizon: int, starts: str) -> None:
@@ -222,6 +229,27 @@ class EpisodeDataset(Dataset):
         arrived = np.isin(segmentation, np.flatnonzero(moved) + 1)
         return arrived | arrived[last][None], arrived
 
+    def _centring(self, info: EpisodeInfo, start: int) -> np.ndarray:
+        """The window's ``centring`` (see the module's docstring)."""
+        last = start + self.context - 1
+        if info.lerobot is not None or not info.labelled:
+            return np.zeros(2)
+        f = self._file(info.path)
+        if "misc/grasps" not in f or "env/cam0_depth" not in f:
+            return np.zeros(2)
+        closed = f["policy/actions"][max(last - 1, 0): start + self.window - 1, 4] > CLOSED
+        closes = np.flatnonzero(closed[1:] & ~closed[:-1]) + 1 if last else np.flatnonzero(closed)[:1]
+        if not len(closes) or (last and closed[0]):
+            return np.zeros(2)
+        action = int(f["policy/semantic_index"][max(last - 1, 0) + closes[0]])
+        grasps = f["misc/grasps"]
+        if not 0 <= action < len(grasps["yaw"]):
+            return np.zeros(2)
+        depth = f["env/cam0_depth"][last]
+        points = pixel_points(depth, *read_camera(f, info.path, depth.shape)).reshape(-1, 3)
+        return centring_offset(points, grasps["grasp_point"][action], float(grasps["yaw"][action]),
+                               SceneConfig().floor_z)
+
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         episode, start = self.windows[index]
         info = self.episodes[episode]
@@ -236,6 +264,10 @@ class EpisodeDataset(Dataset):
         images = torch.from_numpy(np.ascontiguousarray(item["images"])).permute(0, 3, 1, 2).float() / 255.0
         out = {"images": images, "actions": torch.from_numpy(item["actions"]).float(),
                "states": torch.from_numpy(item["states"]).float(), "labels": torch.from_numpy(item["labels"])}
+        key = (episode, start, self.window)  # windows of other lengths (with_windows) share the memo
+        if key not in self._centrings:
+            self._centrings[key] = torch.from_numpy(self._centring(info, start)).float()
+        out["centring"] = self._centrings[key]
         if self.object_masks:
             union, arrived = self._moved_object_masks(item["segmentation"], item["centres"])
             out["object_mask"], out["arrived_mask"] = torch.from_numpy(union), torch.from_numpy(arrived)

@@ -92,6 +92,29 @@ def _patch(points: np.ndarray, surface: np.ndarray, cfg: SamplerConfig) -> np.nd
     return patch[patch[:, 2] > surface[2] - 0.03]
 
 
+def centring_offset(points: np.ndarray, grasp: np.ndarray, yaw: float, floor_z: float,
+                    cfg: SamplerConfig = SamplerConfig()) -> np.ndarray:
+    """Where (m, world xy, from ``grasp``'s xy) the middle of what fingers closing along
+    (cos ``yaw``, sin ``yaw``) at ``grasp`` hold is, read from the heap's surface ``points`` (N, 3):
+    closing, the fingers centre it under the gripper (docs/results/carry/centring_probe/: the
+    object then lands 0.92 of its offset nearer). The surface is the contiguous run of points
+    (gaps under 1 cm) through the grasp along the closing line (within 1 cm of it, 6 cm either
+    side), no lower than 3 cm under its top there; zero where nothing is there."""
+    closing = np.array([np.cos(yaw), np.sin(yaw)])
+    relative = np.asarray(points)[:, :2] - np.asarray(grasp)[:2]
+    along, across = relative @ closing, relative @ np.array([-closing[1], closing[0]])
+    line = np.abs(across) < 0.01
+    under = line & (np.abs(along) < 0.01)
+    top = points[under, 2].max() if under.any() else floor_z
+    on = np.sort(along[line & (np.abs(along) < 0.06) & (points[:, 2] > max(floor_z + cfg.floor_clearance, top - 0.03))])
+    if not len(on):
+        return np.zeros(2)
+    gaps = np.diff(on) >= 0.01
+    run = np.cumsum(np.concatenate([[0], gaps]))  # which contiguous run each point is in
+    inside = on[run == run[np.argmin(np.abs(on))]]
+    return (inside[0] + inside[-1]) / 2 * closing
+
+
 def sample_grasp(env: PandaHeapEnv, rng: np.random.Generator, cfg: SamplerConfig = SamplerConfig(),
                  kind: SemanticActionType = GRASP_AND_MOVE) -> SemanticAction | None:
     """A grasp on a random heap surface point, or None when the box looks empty."""

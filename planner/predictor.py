@@ -1,8 +1,9 @@
 """The inference API planners use, and the checks that a model fits the environment.
 
-A model is anything with ``predict(context_frames, actions, samples, states=, temperature=) -> frames``:
-context (1, c, 3, H, W) in [0, 1], shared by all (B) candidates, actions (B, c - 1 + horizon, A),
-the end effector's states at the context frames (1, c, S) or None, result
+A model is anything with ``predict(context_frames, actions, samples, states=, temperature=, centring=)
+-> frames``: context (1, c, 3, H, W) in [0, 1], shared by all (B) candidates, actions (B, c - 1 + horizon,
+A), the end effector's states at the context frames (1, c, S) or None, each candidate's grasp
+centring (B, 2; m, world xy; :func:`vpgo.carry.carry_path`) or None, result
 (B, samples, horizon, 3, H, W); VP-GO's :meth:`vpgo.model.VPGO.predict` is one.
 """
 
@@ -21,7 +22,8 @@ CHUNK = 256  # candidates per model call: bounds memory, larger batches gain not
 
 class VideoModel(Protocol):
     def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1,
-                states: torch.Tensor | None = None, temperature: float = 1.0) -> torch.Tensor: ...
+                states: torch.Tensor | None = None, temperature: float = 1.0,
+                centring: torch.Tensor | None = None) -> torch.Tensor: ...
 
 
 class ModelMismatch(ValueError):
@@ -67,10 +69,11 @@ class Imagination:
     device: torch.device
 
     def rollouts(self, frames: np.ndarray, past_actions: np.ndarray, candidates: np.ndarray,
-                 state: np.ndarray | None = None) -> torch.Tensor:
+                 state: np.ndarray | None = None, centring: np.ndarray | None = None) -> torch.Tensor:
         """frames (>= context, H, W, 3) uint8 observed so far, past_actions (len(frames) - 1, A),
         candidates (N, T, A) -> predicted (N, samples, T, 3, H, W) in [0, 1]. ``state`` (S,): the
-        end effector's at the last frame."""
+        end effector's at the last frame; ``centring`` (N, 2): each candidate's grasp centring
+        (``collect.grasp_sampler.centring_offset``), None where unknown."""
         context = torch.from_numpy(np.ascontiguousarray(frames[-self.context:])).permute(0, 3, 1, 2).float() / 255
         context = context[None].to(self.device)
         # Only the last context state is known here.
@@ -84,7 +87,10 @@ class Imagination:
         out = []
         for start in range(0, len(candidates), CHUNK):
             batch = actions[start: start + CHUNK].to(self.device)
+            offsets = None if centring is None else \
+                torch.as_tensor(centring[start: start + CHUNK], dtype=torch.float32).to(self.device)
             with torch.autocast(self.device.type, dtype=dtype, enabled=dtype is not None):
-                predicted = self.model.predict(context, batch, self.samples, states, temperature=self.temperature)
+                predicted = self.model.predict(context, batch, self.samples, states, temperature=self.temperature,
+                                               centring=offsets)
             out.append(predicted.float().cpu())
         return torch.cat(out)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from collect.grasp_sampler import SamplerConfig, grasp_at, heap_points
+from collect.grasp_sampler import SamplerConfig, centring_offset, grasp_at, heap_points
 from collect.hierarchy import SEMANTIC_ACTIONS, Movement, SemanticAction, elementary_movements
 from planner.predictor import Imagination
 from planner.proposals import ProposalConfig, Proposals, propose
@@ -66,6 +66,15 @@ def movement_batch(movements: list[list[Movement]]) -> np.ndarray:
         batch[i, : len(sequence)] = [m.action for m in sequence]
         batch[i, len(sequence):, 4] = sequence[-1].action[4]
     return batch
+
+
+def grasp_centrings(env: PandaHeapEnv, actions: list[SemanticAction]) -> np.ndarray:
+    """(N, 2; m, world xy) how far the middle of what each action's fingers close on lies from its
+    grasp point (``collect.grasp_sampler.centring_offset``), read from the whole depth frame at the
+    image size, as the training episodes recorded it."""
+    points = env.point_cloud(env.render(depth=True))
+    return np.array([centring_offset(points, a.grasp_point, a.yaw, env.config.scene.floor_z)
+                     for a in actions]).reshape(-1, 2)
 
 
 PROPOSALS = ("goal", "uniform")
@@ -176,7 +185,7 @@ class SemanticPlanner:
             actions = [self.candidate(env, points, theta) for theta in thetas]
             movements = [elementary_movements(env, a) for a in actions]
             predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements),
-                                                  env.ee_state())
+                                                  env.ee_state(), grasp_centrings(env, actions))
             costs = objective = self.cost(predicted).numpy()
             if anchor is not None:
                 scale = float(np.median(costs)) if scale is None else scale

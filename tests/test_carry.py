@@ -98,6 +98,36 @@ def test_the_carry_path_moves_a_constructed_blob_along_the_projected_path(camera
     assert path["carrying"][0].tolist() == [0.0] * 3 + [1.0] * 10
 
 
+def test_with_a_centring_the_carry_path_moves_what_lay_there_to_the_carry_point(camera):
+    start = torch.tensor([[0.5, 0.0, 0.2]])
+    actions = grasp_and_move_actions()
+    centring = torch.tensor([[0.0, 0.03]])  # the object's middle 3 cm beside where the fingers close
+    path = carry_path(start, actions, camera, centring=centring)
+    grasp = carry_points(start, actions)[1]
+    middle = project(grasp[0] + torch.tensor([0.0, 0.03, 0.0]), camera)
+    torch.testing.assert_close(path["position"], carry_path(start, actions, camera)["position"])  # the same path
+    torch.testing.assert_close(path["displacement"], path["position"] - middle)  # from the middle
+    assert (middle - project(grasp[0], camera)).norm() > 2  # pixels apart
+
+
+def test_the_centring_is_the_middle_of_the_surface_run_the_fingers_close_across():
+    from collect.grasp_sampler import centring_offset
+
+    floor = 0.0
+    x, y = np.meshgrid(np.arange(0.401, 0.6, 0.002), np.arange(-0.049, 0.05, 0.002))  # a 2 mm depth grid
+    z = np.where((x > 0.48) & (x < 0.53), 0.04, floor)  # a 5 cm wide object lying on the floor
+    z = np.where((x > 0.43) & (x < 0.46), 0.03, z)  # another, 2 cm from it
+    points = np.stack([x, y, z], -1).reshape(-1, 3)
+    grasp = np.array([0.49, 0.0, 0.02])  # 1.5 cm off the first object's middle
+    assert centring_offset(points, grasp, 0.0, floor) == pytest.approx([0.015, 0.0], abs=0.002)  # closing along x
+    assert centring_offset(points, grasp, np.pi / 2, floor) == pytest.approx([0.0, 0.0], abs=0.002)  # along y
+    touching = np.where((x > 0.531) & (x < 0.55), 0.04, z)  # an object 1 mm beside it: one surface
+    assert centring_offset(np.stack([x, y, touching], -1).reshape(-1, 3), grasp, 0.0, floor)[0] == \
+        pytest.approx((0.481 + 0.549) / 2 - 0.49, abs=0.002)
+    bare = np.stack([x, y, np.full_like(x, floor)], -1).reshape(-1, 3)
+    assert np.array_equal(centring_offset(bare, grasp, 0.0, floor), np.zeros(2))  # nothing but floor
+
+
 def test_a_carry_model_predicts_as_the_model_it_fine_tunes_until_the_gripper_closes(camera):
     from vpgo.checkpoint import load_fine_tuned
 

@@ -81,11 +81,36 @@ def test_object_masks_cover_the_objects_that_move_in_a_window_and_where_they_arr
     assert (arrived <= mask.numpy()).all() and (mask.numpy() & ~arrived)[-1].any()
 
 
+def test_an_action_windows_centring_is_read_from_its_grasp_and_the_recorded_depth(episode_dir):
+    from collect.episode_file import read_camera
+    from collect.grasp_sampler import centring_offset
+    from sim.camera import pixel_points
+    from sim.scene import SceneConfig
+
+    path = sorted(episode_dir.glob("*.hdf5"))[0]
+    actions = EpisodeDataset([path], split="all", context=2, horizon=40, starts="action")
+    episode = read_episode(path)
+    with h5py.File(path) as f:
+        camera = read_camera(f, path, (48, 64))
+    last = actions.windows[0][1] + 1  # the last context frame
+    grasp = episode.grasps[0]
+    points = pixel_points(episode.depth[last], *camera).reshape(-1, 3)
+    expected = centring_offset(points, grasp.grasp_point, grasp.yaw, SceneConfig().floor_z)
+    assert 0.001 < np.linalg.norm(expected) < 0.06
+    np.testing.assert_allclose(actions[0]["centring"].numpy(), expected, atol=1e-6)
+    # Windows from any start: only those in which the open gripper closes have a centring.
+    anywhere = EpisodeDataset([path], split="all", context=2, horizon=10)
+    closed = episode.actions[:, 4] > 0.99
+    for i, (_, start) in enumerate(anywhere.windows):
+        closes = closed[start + 1: start + 11].any() and not closed[start]
+        assert (anywhere[i]["centring"].abs().sum() > 0) == closes, start
+
+
 def test_cached_windows_equal_uncached_ones(episode_dir):
     plain = EpisodeDataset([episode_dir], split="all", stride=5)
     cached = EpisodeDataset([episode_dir], split="all", stride=5, cache=True)
     for i in range(len(plain)):
-        for key in ("images", "actions", "states", "labels"):
+        for key in ("images", "actions", "states", "labels", "centring"):
             assert torch.equal(plain[i][key], cached[i][key])
 
 

@@ -13,7 +13,7 @@ from scipy import ndimage
 from collect.episode import ELEMENT_VOCABULARY
 from collect.hierarchy import GRASP_AND_MOVE, SemanticAction
 from planner.cost import goal_cost
-from collect.grasp_sampler import SamplerConfig, heap_points, object_at
+from collect.grasp_sampler import SamplerConfig, centring_offset, heap_points, object_at
 from planner.goals import (GOAL_SAMPLER, PERTURBATION, GoalError, judge, make_goal, perturbed_action, read_goal_image,
                            run_semantic_action, start_episode)
 from planner.mpc import MPCConfig, VisualMPC
@@ -111,10 +111,22 @@ def test_semantic_planner_produces_valid_hierarchical_actions(tiny_checkpoint):
     env = PandaHeapEnv()
     frames, actions = start_episode(env, 3)
     goal = torch.from_numpy(frames[-1]).permute(2, 0, 1).float() / 255
-    planner = SemanticPlanner(imagine(model_from_checkpoint(tiny_checkpoint)), lambda f: goal_cost(f, goal),
+    model, centrings = model_from_checkpoint(tiny_checkpoint), []
+
+    def predict(*args, centring=None, **kwargs):  # the model, noting each candidate's grasp centring
+        centrings.append(centring)
+        return type(model).predict(model, *args, centring=centring, **kwargs)
+
+    model.predict = predict
+    planner = SemanticPlanner(imagine(model), lambda f: goal_cost(f, goal),
                               SemanticPlannerConfig(iterations=2, candidates=6, elites=2))
     plan = planner.plan(env, frames, actions, np.random.default_rng(0))
     assert plan.rollouts == 12 and len(plan.costs_per_iteration) == 2
+    points = env.point_cloud(env.render(depth=True))
+    chosen = centring_offset(points, plan.action.grasp_point, plan.action.yaw, env.config.scene.floor_z)
+    given = torch.cat(centrings).numpy()
+    assert given.shape == (12, 2) and np.abs(given).max() > 0.002
+    assert np.abs(given - chosen).sum(1).min() < 1e-6  # the chosen candidate was predicted from its own
     names = [m.element for m in plan.movements]
     order = [n for i, n in enumerate(names) if i == 0 or names[i - 1] != n]
     assert order == list(GRASP_AND_MOVE.element_names)

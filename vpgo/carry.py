@@ -75,12 +75,17 @@ def carry_points(start: torch.Tensor, actions: torch.Tensor, lag: float = LAG,
 
 
 def carry_path(start: torch.Tensor, actions: torch.Tensor, camera: tuple[float, ...], lag: float = LAG,
-               sag: float = SAG) -> dict[str, torch.Tensor]:
+               sag: float = SAG, centring: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """The carried object's image path (pixels at the camera's image size) after each of ``actions``
     from the TCP at ``start`` (see :func:`carry_points`): ``point`` (B, T, 3; m, world), the carry
     point; ``position`` (B, T, 2; x, y), where it is in the image; ``displacement`` (B, T, 2), from
-    where it lay at the last context frame; ``carrying`` (B, T), 1 once the gripper has closed, else 0."""
+    where it lay at the last context frame; ``carrying`` (B, T), 1 once the gripper has closed, else 0.
+    ``centring`` (B, 2; m, world xy; None: zero) is how far the middle of what the fingers close
+    on lies from where they close (``collect.grasp_sampler.centring_offset``): closing centres it
+    under the gripper, so what is carried comes from there."""
     point, grasp, has_closed = carry_points(start.float(), actions.float(), lag, sag)
+    if centring is not None:
+        grasp = grasp + torch.cat([centring.to(grasp), torch.zeros_like(grasp[:, 2:])], -1)
     position = project(point, camera)
     return {"point": point, "position": position, "displacement": position - project(grasp, camera)[:, None],
             "carrying": has_closed.float()}

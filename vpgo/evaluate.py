@@ -254,8 +254,11 @@ def evaluate(cfg: EvalConfig) -> dict:
             masks = {"object_psnr": union, "arrived_psnr": arrived, "left_psnr": union & ~arrived}
         torch.manual_seed(cfg.seed * 1_000_003 + start)
         with torch.autocast(device.type, dtype=precision.dtype, enabled=precision.dtype is not None):
-            generated = {"model": model.predict(context, stack("actions", batch), cfg.samples, states),
-                         "shuffled_actions": model.predict(context, stack("actions", others), cfg.samples, states)}
+            # Another sequence's actions with the centring of their grasp: what those actions would carry.
+            generated = {"model": model.predict(context, stack("actions", batch), cfg.samples, states,
+                                                centring=stack("centring", batch)),
+                         "shuffled_actions": model.predict(context, stack("actions", others), cfg.samples, states,
+                                                           centring=stack("centring", others))}
         generated = {name: frames.float() for name, frames in generated.items()}
         generated["copy_last_frame"] = context[:, -1:, None].expand(-1, 1, cfg.horizon, -1, -1, -1)
         for variant, frames in generated.items():

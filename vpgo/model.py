@@ -7,7 +7,7 @@ state, and the decoder (mirroring the encoder, with skip connections from the la
 context frame) outputs x_t through a sigmoid. With a ``camera`` (the training data's, at the image
 size), the decoder's skip features of the last context frame are, around where a held
 object now is, replaced by those features moved along the gripper's commanded path
-(:mod:`vpgo.carry`), times a gate read from the predictor's state (is anything held?), so
+(:mod:`vpgo.carry`) from the middle of what the fingers close on, times a gate read from the predictor's state (is anything held?), so
 that the decoder draws what the gripper carries where it goes, as it draws the still scene
 from the skips.
 
@@ -238,7 +238,8 @@ class VPGO(nn.Module):
             parts.append(self._map(self.state_encoder, state))
         return parts
 
-    def _carry_path(self, states: torch.Tensor | None, actions: torch.Tensor, context: int) -> dict | None:
+    def _carry_path(self, states: torch.Tensor | None, actions: torch.Tensor, context: int,
+                    centring: torch.Tensor | None = None) -> dict | None:
         """:func:`vpgo.carry.carry_path` of the predicted frames, from the TCP at the last context
         frame (``states`` (B or 1, >= context, S), position first); None without a camera."""
         if not self.cfg.camera:
@@ -246,7 +247,8 @@ class VPGO(nn.Module):
         if states is None:
             raise ValueError("this model carries along the gripper's path: give it the context states (B, c, S)")
         start = states[:, context - 1, :3].expand(len(actions), -1)
-        return carry_path(start, actions[:, context - 1:], self.cfg.camera, self.cfg.carry_lag, self.cfg.carry_sag)
+        return carry_path(start, actions[:, context - 1:], self.cfg.camera, self.cfg.carry_lag, self.cfg.carry_sag,
+                          centring)
 
     def _carried(self, skips: list[torch.Tensor], path: dict | None, index: int) -> list[torch.Tensor] | None:
         """The change to the last context frame's ``skips`` (batch B or 1, shallowest first) that
@@ -272,8 +274,10 @@ class VPGO(nn.Module):
         return x, new_states
 
     def forward(self, images: torch.Tensor, actions: torch.Tensor, states: torch.Tensor | None = None,
-                context: int = CONTEXT_FRAMES, own_frames: float = 0.0) -> dict[str, torch.Tensor]:
-        """Pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A), states (B, T, S).
+                context: int = CONTEXT_FRAMES, own_frames: float = 0.0,
+                centring: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Pass with posterior z: images (B, T, 3, H, W), actions (B, T-1, A), states (B, T, S),
+        ``centring`` (B, 2) the carry path's (:func:`vpgo.carry.carry_path`; None: zero).
 
         Returns ``frames`` (B, T-1, 3, H, W), the predictions of x_1..x_{T-1}, and ``kl``
         (B, T-1), KL(q || p) summed over z per step. After the context each sequence is fed,
@@ -288,7 +292,7 @@ class VPGO(nn.Module):
         context_skips = [s.view(b, t, *s.shape[1:])[:, :context].flatten(0, 1) for s in skips_all]
         skip_terms = [term.view(b, context, *term.shape[1:]) for term in self.decoder.skip_terms(context_skips)]
         last_skips = [s.view(b, context, *s.shape[1:])[:, -1] for s in context_skips]
-        path = self._carry_path(states, actions, context)
+        path = self._carry_path(states, actions, context, centring)
         post_state = prior_state = None
         pred_states = [None, None]
         frames, kls = [], []
@@ -312,13 +316,15 @@ class VPGO(nn.Module):
 
     @torch.no_grad()
     def predict(self, context_frames: torch.Tensor, actions: torch.Tensor, samples: int = 1,
-                states: torch.Tensor | None = None, temperature: float = 1.0) -> torch.Tensor:
+                states: torch.Tensor | None = None, temperature: float = 1.0,
+                centring: torch.Tensor | None = None) -> torch.Tensor:
         """Sample futures from the learned prior, all B x samples rollouts in one batch.
 
         context_frames (B, c, 3, H, W), or (1, c, ...) shared by every row of actions, encoded
         once; actions (B, c - 1 + horizon, A): those between the context frames, then the
         future ones; states (B or 1, c, S) (only the context is known; later steps reuse the
-        last). ``temperature`` scales the latent's prior standard deviation: 0 rolls out the
+        last); centring (B, 2), the carry path's (:func:`vpgo.carry.carry_path`; None: zero).
+        ``temperature`` scales the latent's prior standard deviation: 0 rolls out the
         prior's mean, one deterministic future per input. Returns (B, samples, horizon, 3, H, W).
         """
         b, c = actions.shape[0], context_frames.shape[1]
@@ -335,7 +341,9 @@ class VPGO(nn.Module):
         actions = actions.repeat_interleave(samples, dim=0)
         if states is not None and len(states) != 1:
             states = states.repeat_interleave(samples, dim=0)
-        path = self._carry_path(states, actions, c)
+        if centring is not None:
+            centring = centring.repeat_interleave(samples, dim=0)
+        path = self._carry_path(states, actions, c, centring)
         prior_state, pred_states = None, [None, None]
         h_prev, outputs = encoded[:, 0].expand(rows, -1, -1, -1), []
         scaled = actions / self.action_scale

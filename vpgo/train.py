@@ -154,7 +154,7 @@ def loss_terms(model: torch.nn.Module, batch: dict, cfg: TrainConfig, step: int 
     length = trained_length(cfg, step)
     images = batch["images"][:, :length]
     out = model(images, batch["actions"][:, : length - 1], batch["states"][:, :length], context=cfg.context,
-                own_frames=cfg.own_frames * ramp(step, cfg.own_frames_ramp))
+                own_frames=cfg.own_frames * ramp(step, cfg.own_frames_ramp), centring=batch.get("centring"))
     target = images[:, 1:]
     error = (out["frames"].float() - target).abs()
     plain = reconstruction = error.mean()
@@ -189,11 +189,12 @@ def validate(model: VPGO, loader: DataLoader, context: int, device: torch.device
 
     for batch in loader:
         images, actions = batch["images"].to(device), batch["actions"].to(device)
-        states = batch["states"].to(device)[:, :context]
+        states, centring = batch["states"].to(device)[:, :context], batch["centring"].to(device)
         mask = batch["object_mask"].to(device)[:, context:]
         future = images[:, context:]
-        predicted = model.predict(images[:, :context], actions, samples, states)
-        shuffled = model.predict(images[:, :context], actions.roll(1, dims=0), 1, states)[:, 0]
+        predicted = model.predict(images[:, :context], actions, samples, states, centring=centring)
+        shuffled = model.predict(images[:, :context], actions.roll(1, dims=0), 1, states,
+                                 centring=centring.roll(1, dims=0))[:, 0]
         last = images[:, context - 1: context].expand_as(future)
         per_sample = psnr(predicted, future[:, None]).mean(2)  # (B, samples)
         add("model", per_sample.mean(1))

@@ -29,12 +29,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[4]))
 
 import benchmarks.carry_capacity as capacity  # noqa: E402
-import vpgo.model as vpgo_model  # noqa: E402
 from collect.dataset import EpisodeDataset  # noqa: E402
 from collect.episode_file import open_episode, read_camera  # noqa: E402
 from sim.camera import pixel_points  # noqa: E402
 from sim.scene import SceneConfig  # noqa: E402
-from vpgo.carry import carry_points, project  # noqa: E402
+from vpgo.carry import carry_points  # noqa: E402
 from vpgo.checkpoint import load_checkpoint, model_from_checkpoint, resolve_checkpoint  # noqa: E402
 from vpgo.evaluate import select_sequences  # noqa: E402
 
@@ -147,23 +146,10 @@ def model(args) -> dict:
         w = grasp_window(dataset, i, context, horizon)
         offsets.append(torch.zeros(2) if w is None else
                        torch.tensor(middle(w, args.middle) * w["closing"], dtype=torch.float32))
-    current = {"offset": None}
-    plain = vpgo_model.carry_path
-
-    def carry_path_from_the_middle(start, actions, camera, lag, sag):
-        out = plain(start, actions, camera, lag, sag)
-        if current["offset"] is not None and len(current["offset"]) == len(start):
-            _, grasp, _ = carry_points(start.float(), actions.float(), lag, sag)
-            source = torch.cat([grasp[:, :2] + current["offset"], grasp[:, 2:]], -1)
-            out["displacement"] = out["position"] - project(source, camera)[:, None]
-        return out
-
-    vpgo_model.carry_path = capacity.carry_path = carry_path_from_the_middle
 
     def batches():
         for b in range(0, len(chosen), 8):
-            current["offset"] = torch.stack(offsets[b:b + 8])
-            items = [dataset[i] for i in chosen[b:b + 8]]
+            items = [{**dataset[i], "centring": offset} for i, offset in zip(chosen[b:b + 8], offsets[b:b + 8])]
             yield {key: torch.stack([item[key] for item in items]) for key in items[0]}
 
     scores = capacity.last_frame_scores(net, batches(), context, 4.0)
