@@ -153,6 +153,39 @@ def test_a_carry_model_predicts_as_the_model_it_fine_tunes_until_the_gripper_clo
         carrying.predict(images[:, :2], actions, 1)
 
 
+def test_the_pixel_paste_draws_the_context_frames_blob_at_the_carry_point_while_held(camera):
+    torch.manual_seed(0)
+    plain = VPGO(replace(CONFIGS["tiny"], camera=camera)).eval()
+    pasting = VPGO(replace(CONFIGS["tiny"], camera=camera, carry_paste=3.0)).eval()
+    pasting.load_state_dict(plain.state_dict())
+    start = torch.tensor([[0.5, 0.0, 0.2]])
+    moves = grasp_and_move_actions()
+    actions = torch.cat([torch.zeros(1, 1, 5), moves], 1)
+    states = torch.cat([start, torch.tensor([[0.0, 0.08]])], 1).expand(1, 2, 5)
+    grasp_pixel = project(carry_points(start, moves, plain.cfg.carry_lag, plain.cfg.carry_sag)[1][0], camera)
+    ys, xs = torch.meshgrid(torch.arange(48.0) + 0.5, torch.arange(64.0) + 0.5, indexing="ij")
+    context = torch.zeros(1, 2, 3, 48, 64)
+    context[:, 1] = torch.exp(-((xs - grasp_pixel[0]) ** 2 + (ys - grasp_pixel[1]) ** 2) / 8.0)
+
+    def rollout(model):
+        return model.predict(context, actions, 1, states, temperature=0.0)[0, 0]
+
+    with torch.no_grad():
+        for model in (plain, pasting):
+            model.decoder.held.bias.fill_(30.0)  # holds what it closed on
+    pasted, unpasted = rollout(pasting), rollout(plain)
+    torch.testing.assert_close(pasted[:3], unpasted[:3])  # nothing is carried before the gripper closes
+    carried = carry_path(start, moves, camera, plain.cfg.carry_lag, plain.cfg.carry_sag)["position"][0, 6]
+    x, y = carried.long().tolist()
+    assert pasted[6, 0, y, x] > 0.8 > unpasted[6, 0, y, x] + 0.2  # lifted: the blob is drawn there
+    far = (xs - carried[0]) ** 2 + (ys - carried[1]) ** 2 > 15**2
+    assert (pasted[6] - unpasted[6])[:, far].abs().max() < 0.01  # elsewhere only the fed-back frames' small change
+    with torch.no_grad():
+        pasting.decoder.held.bias.fill_(-30.0)
+        plain.decoder.held.bias.fill_(-30.0)
+    torch.testing.assert_close(rollout(pasting), rollout(plain))  # holding nothing, nothing is pasted
+
+
 def test_carrying_draws_the_last_context_frames_features_where_the_carry_point_is(camera):
     """The decoder's input skips, as the carry path changes them, show the context's blob moved."""
     model = VPGO(replace(CONFIGS["tiny"], camera=camera))

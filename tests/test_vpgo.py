@@ -280,6 +280,18 @@ def test_checkpoints_from_before_a_config_field_existed_load_with_its_default(tm
         check_same_config(path, config, asdict(replace(CONFIGS["tiny"], use_state=True)))
 
 
+def test_fine_tuning_may_add_the_pixel_paste_to_a_carry_model_and_resuming_may_not(tmp_path):
+    from vpgo.checkpoint import check_same_config
+
+    carrying = asdict(replace(CONFIGS["tiny"], camera=tuple(range(16))))
+    pasting = {**carrying, "carry_paste": 4.0}
+    check_same_config("carry.pt", carrying, pasting, fine_tuning=True)
+    with pytest.raises(CheckpointError, match="carry_paste: checkpoint 0.0 vs run 4.0"):
+        check_same_config("carry.pt", carrying, pasting)  # --resume: the same run, the same model
+    with pytest.raises(CheckpointError, match="rnn_channels"):
+        check_same_config("carry.pt", carrying, {**pasting, "rnn_channels": 32}, fine_tuning=True)
+
+
 def test_checkpoints_of_removed_experiments_load_only_with_them_off(tmp_path):
     from vpgo.checkpoint import save_checkpoint
 

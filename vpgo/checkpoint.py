@@ -80,19 +80,21 @@ def model_from_checkpoint(path: str | Path, map_location: str | torch.device = "
 # weights that come with it, which keep their initial values (the other fields must stay as
 # they were).
 ADDED_BY_FINE_TUNING = {"camera": ("decoder.held.",), "carry_radius": (), "carry_lag": (), "carry_sag": ()}
+# ... and what it may add to a model that carries already: fields without weights of their own.
+ADDED_TO_A_CARRY_MODEL = ("carry_paste",)
 
 
 def check_same_config(path: str | Path, saved: dict, expected: dict, fine_tuning: bool = False) -> None:
     """Refuse weights made for another architecture, naming the fields that differ. A field the
     checkpoint lacks (added to VPGOConfig since) counts as its default: the old behaviour. When
     ``fine_tuning`` a checkpoint without the carry path, the fields of ``ADDED_BY_FINE_TUNING``
-    may differ: they add it."""
+    may differ: they add it; with it, those of ``ADDED_TO_A_CARRY_MODEL``."""
     saved = asdict(model_config(saved, path))
     expected = {k: tuple(v) if isinstance(v, list) else v for k, v in expected.items()}
     adding = fine_tuning and not saved["camera"]
     differ = [f"{k}: checkpoint {saved.get(k)!r} vs run {expected.get(k)!r}"
               for k in sorted(set(saved) | set(expected)) if saved.get(k) != expected.get(k)
-              and not (adding and k in ADDED_BY_FINE_TUNING)]
+              and not (adding and k in ADDED_BY_FINE_TUNING) and not (fine_tuning and k in ADDED_TO_A_CARRY_MODEL)]
     if differ:
         raise CheckpointError(f"{path}: made for another model config ({'; '.join(differ)})")
 

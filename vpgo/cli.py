@@ -80,6 +80,8 @@ TRAIN_HELP = {
     "use_state": "robot state as input (ablation A3)",
     "carry": "the carry path: the last context frame's features moved along the gripper's commanded path "
              "through the episodes' camera (docs/model.md)",
+    "carry_paste": "with --carry: pixels, the window in which the last context frame's own pixels, moved along the "
+                   "path, replace the decoder's (0: none)",
     "val_windows": "validation windows per evaluation",
     "val_samples": "prior samples per validation window (logs best minus average)",
     "cache": "keep decoded episodes in memory",

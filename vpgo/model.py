@@ -59,6 +59,9 @@ class VPGOConfig:
     # image_size, metres, world frame); empty: no carry path.
     camera: tuple[float, ...] = ()
     carry_radius: float = 2.5  # pixels at image_size: the window's standard deviation around the carry point
+    # Pixels at image_size: the standard deviation of a second window in which the last context
+    # frame's own pixels, moved along the path, take the place of the decoder's; 0: none.
+    carry_paste: float = 0.0
     carry_lag: float = LAG  # fraction of its gap to the commanded pose the TCP closes per step (vpgo.carry)
     carry_sag: float = SAG  # m a lifted object hangs below where it was grasped (vpgo.carry)
 
@@ -144,6 +147,10 @@ class Decoder(nn.Module):
             nn.init.zeros_(self.held.weight)
             nn.init.constant_(self.held.bias, HELD_PRIOR)
 
+    def held_gate(self, h: torch.Tensor) -> torch.Tensor:
+        """(B, 1, 1, 1) in (0, 1), from predictor features ``h``: is anything held?"""
+        return torch.sigmoid(self.held(h.flatten(1)))[:, :, None, None]
+
     def skip_terms(self, skips: list[torch.Tensor]) -> list[torch.Tensor]:
         """Each block's first convolution applied to its skip features alone (no bias), deepest first."""
         terms = []
@@ -156,7 +163,7 @@ class Decoder(nn.Module):
         """The frame (B, 3, H, W) in [0, 1] from predictor features ``h`` (B, C, 3, 4), the
         skips' :meth:`skip_terms` (batch B or 1) and, with the carry path, the change
         ``carried`` makes to the skips (B, C_l, H_l, W_l), deepest first."""
-        gate = None if carried is None else torch.sigmoid(self.held(h.flatten(1)))[:, :, None, None]
+        gate = None if carried is None else self.held_gate(h)
         for _ in range(self.extra_upsamples):
             h = F.interpolate(h, scale_factor=2, mode="nearest")
         for level, (block, channels, term) in enumerate(zip(self.blocks, self.upsampled_channels, skip_terms)):
@@ -265,6 +272,17 @@ class VPGO(nn.Module):
             carried.append((shift(skip, displacement * scale) - skip) * (carrying * near).to(skip.dtype))
         return carried[::-1]
 
+    def _pasted(self, frame: torch.Tensor, h: torch.Tensor, last_frame: torch.Tensor, path: dict | None,
+                index: int) -> torch.Tensor:
+        """``frame`` (B, 3, H, W) with, within ``carry_paste`` pixels of the carry point at predicted
+        frame ``index``, the ``last_frame`` (B or 1, 3, H, W) of the context moved along ``path`` in
+        place of it, times the held gate read from ``h``: the carried object's own pixels."""
+        if path is None or not self.cfg.carry_paste:
+            return frame
+        near = window(path["position"][:, index], frame.shape[-2:], self.cfg.carry_paste)
+        near = near * path["carrying"][:, index, None, None, None] * self.decoder.held_gate(h)
+        return frame + near.to(frame.dtype) * (shift(last_frame, path["displacement"][:, index]) - frame)
+
     def _predict_frame(self, h_prev, conditioning, z, states):
         x = torch.cat([h_prev, *conditioning, z], dim=1)
         new_states = []
@@ -309,7 +327,9 @@ class VPGO(nn.Module):
             h, pred_states = self._predict_frame(h_prev, conditioning, z, pred_states)
             fed = min(step, context) - 1  # the context frame whose skips this step's decoder uses
             carried = self._carried(last_skips, path, step - context) if step >= context else None
-            frames.append(self.decoder(h, [term[:, fed] for term in skip_terms], carried))
+            frame = self.decoder(h, [term[:, fed] for term in skip_terms], carried)
+            frames.append(self._pasted(frame, h, images[:, context - 1], path, step - context) if step >= context
+                          else frame)
             kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p) ** 2) / logvar_p.exp() - 1)
             kls.append(kl.flatten(1).sum(1))
         return {"frames": torch.stack(frames, 1), "kl": torch.stack(kls, 1)}
@@ -334,7 +354,9 @@ class VPGO(nn.Module):
         encoded = encoded.view(-1, c, *encoded.shape[1:])
         last_skips = [s.view(-1, c, *s.shape[1:])[:, -1] for s in skips]
         skip_terms = self.decoder.skip_terms(last_skips)
+        last_frame = context_frames[:, -1]
         if len(context_frames) != 1:  # one context per rollout; a shared one broadcasts
+            last_frame = last_frame.repeat_interleave(samples, dim=0)
             encoded = encoded.repeat_interleave(samples, dim=0)
             skip_terms = [term.repeat_interleave(samples, dim=0) for term in skip_terms]
             last_skips = [skip.repeat_interleave(samples, dim=0) for skip in last_skips]
@@ -356,7 +378,8 @@ class VPGO(nn.Module):
             if step < c:  # warm up on the known context frames
                 h_prev = encoded[:, step].expand(rows, -1, -1, -1)
                 continue
-            frame = self.decoder(h, skip_terms, self._carried(last_skips, path, step - c))
+            frame = self._pasted(self.decoder(h, skip_terms, self._carried(last_skips, path, step - c)), h,
+                                 last_frame, path, step - c)
             outputs.append(frame)
             if step < c + horizon - 1:
                 h_prev = self.encoder(frame)[0]

@@ -78,6 +78,7 @@ class TrainConfig:
     val_windows: int = 64
     use_state: bool = False
     carry: bool = False  # the carry path (vpgo.carry) through the training episodes' one camera; may be added by --init
+    carry_paste: float = 0.0  # with carry: VPGOConfig.carry_paste (pixels; 0: none); may be added by --init
     encoder: str | None = None  # override the named config's encoder (ablation A2)
     windows: str = "any"  # any | action: one window per semantic action
     any_windows: float = 0.0  # with windows="action": fraction of steps on 10-frame windows from any start
@@ -94,6 +95,8 @@ class TrainConfig:
     def __post_init__(self):
         if self.config not in CONFIGS:
             raise ValueError(f"--config must be one of {sorted(CONFIGS)}, got {self.config!r}")
+        if self.carry_paste and not self.carry:
+            raise ValueError(f"--carry-paste {self.carry_paste} pastes along the carry path: add --carry")
         if not 0 <= self.any_windows < 1:
             raise ValueError(f"--any-windows must be a fraction in [0, 1), got {self.any_windows}")
         if self.any_windows and self.windows != "action":
@@ -107,7 +110,8 @@ class TrainConfig:
             raise ValueError("--steps, --batch-size, --context, --horizon and --val-samples must be at least 1")
 
     def model_config(self) -> VPGOConfig:
-        changes = {"use_state": self.use_state, **({"encoder": self.encoder} if self.encoder else {})}
+        changes = {"use_state": self.use_state, "carry_paste": self.carry_paste,
+                   **({"encoder": self.encoder} if self.encoder else {})}
         return replace(CONFIGS[self.config], **changes)
 
 
