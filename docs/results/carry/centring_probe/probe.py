@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[4]))
 import benchmarks.carry_capacity as capacity  # noqa: E402
 from collect.dataset import EpisodeDataset  # noqa: E402
 from collect.episode_file import open_episode, read_camera  # noqa: E402
+from collect.grasp_sampler import centring_offset  # noqa: E402
 from sim.camera import pixel_points  # noqa: E402
 from sim.scene import SceneConfig  # noqa: E402
 from vpgo.carry import carry_points  # noqa: E402
@@ -40,27 +41,15 @@ from vpgo.evaluate import select_sequences  # noqa: E402
 FLOOR = SceneConfig().floor_z
 
 
-def middle_from_depth(points: np.ndarray, grasp: np.ndarray, closing: np.ndarray, how: str) -> float:
-    """Where (m, along ``closing`` from ``grasp`` xy) the grasped surface's middle is."""
+def middle_from_patch(points: np.ndarray, grasp: np.ndarray, closing: np.ndarray) -> float:
+    """Where (m, along ``closing`` from ``grasp`` xy) the middle of the 3 cm patch the collection
+    sets the yaw from is."""
     rel = points[:, :2] - grasp
-    along, across = rel @ closing, rel @ np.array([-closing[1], closing[0]])
-    if how == "patch":
-        near = np.linalg.norm(rel, axis=1) < 0.03
-        top = points[near, 2].max() if near.any() else FLOOR
-        on = near & (points[:, 2] > top - 0.03) & (points[:, 2] > FLOOR + 0.012)
-        return float((along[on].max() + along[on].min()) / 2) if on.sum() >= 3 else 0.0
-    strip = np.abs(across) < 0.01
-    top = points[strip & (np.abs(along) < 0.01), 2]
-    surface = top.max() if len(top) else FLOOR
-    on = np.sort(along[strip & (np.abs(along) < 0.06) & (points[:, 2] > max(FLOOR + 0.012, surface - 0.03))])
-    if not len(on):
-        return 0.0
-    lo = hi = int(np.argmin(np.abs(on)))
-    while lo > 0 and on[lo] - on[lo - 1] < 0.01:
-        lo -= 1
-    while hi < len(on) - 1 and on[hi + 1] - on[hi] < 0.01:
-        hi += 1
-    return float((on[lo] + on[hi]) / 2)
+    along = rel @ closing
+    near = np.linalg.norm(rel, axis=1) < 0.03
+    top = points[near, 2].max() if near.any() else FLOOR
+    on = near & (points[:, 2] > top - 0.03) & (points[:, 2] > FLOOR + 0.012)
+    return float((along[on].max() + along[on].min()) / 2) if on.sum() >= 3 else 0.0
 
 
 def grasp_window(dataset: EpisodeDataset, index: int, context: int, horizon: int | None) -> dict | None:
@@ -88,7 +77,10 @@ def middle(window: dict, how: str) -> float:
         return float((window["start"][:2] - window["grasp"][:2]) @ window["closing"])
     if how == "none":
         return 0.0
-    return middle_from_depth(window["points"], window["grasp"][:2], window["closing"], how)
+    if how == "patch":
+        return middle_from_patch(window["points"], window["grasp"][:2], window["closing"])
+    yaw = float(np.arctan2(window["closing"][1], window["closing"][0]))
+    return float(centring_offset(window["points"], window["grasp"], yaw, FLOOR) @ window["closing"])
 
 
 def first_grasps(args) -> list[dict]:
