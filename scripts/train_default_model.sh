@@ -52,7 +52,11 @@ mkdir -p "$OUT/grasp1555" && ln -sf ../grasp/episode_00{0000..1554}.hdf5 "$OUT/g
     --carry --windows action --horizon 43 --any-windows 0.25 --curriculum 0 --own-frames 0.9 --own-frames-ramp 0 \
     --change-weight 4 --free-bits 1 --precision auto --batch-size 8 --steps 300 --lr 1e-4 --warmup 50 --min-lr 1e-5 \
     --checkpoint-every 50 --val-every 150 --val-windows 32 --cache --out "$OUT/stage5"
-"$BIN/python" -m vpgo.export "$OUT/stage5/final.pt" vpgo/weights/vpgo_small_grasp.pt
+# Then, with no training, the pixel paste (a field without weights): within 2.5 px of the carry
+# point, whose source is the middle of what the fingers close on, the last context frame's own
+# pixels moved along the carry path take the decoder's place while the object is held
+# (docs/results/evaluation/paste_candidate/).
+"$BIN/python" -m vpgo.export "$OUT/stage5/final.pt" vpgo/weights/vpgo_small_grasp.pt --carry-paste 2.5
 mkdir -p examples/sequences
 for name in episode_000043 episode_000048 episode_000068 episode_000071; do  # test split: never trained on
     cp "$OUT/grasp/$name.hdf5" examples/sequences/

@@ -292,6 +292,24 @@ def test_fine_tuning_may_add_the_pixel_paste_to_a_carry_model_and_resuming_may_n
         check_same_config("carry.pt", carrying, {**pasting, "rnn_channels": 32}, fine_tuning=True)
 
 
+def test_exporting_may_switch_the_pixel_paste_on_for_a_carry_model_only(tmp_path):
+    from vpgo.checkpoint import export_weights, save_checkpoint
+
+    carrying = VPGO(replace(CONFIGS["tiny"], camera=tuple(range(16))))
+    source = save_checkpoint(tmp_path / "carry.pt", {"model": carrying.state_dict(), "step": 3,
+                                                     "model_config": asdict(carrying.cfg), "optimizer": {}})
+    exported = load_checkpoint(export_weights(source, tmp_path / "pasting.pt", carry_paste=2.5))
+    assert "optimizer" not in exported and exported["step"] == 3
+    pasting = model_from_checkpoint(tmp_path / "pasting.pt")
+    assert pasting.cfg.carry_paste == 2.5
+    assert all(torch.equal(w, carrying.state_dict()[k]) for k, w in pasting.state_dict().items())
+    plain = save_checkpoint(tmp_path / "plain.pt", {"model": VPGO(CONFIGS["tiny"]).state_dict(),
+                                                    "model_config": asdict(CONFIGS["tiny"])})
+    with pytest.raises(CheckpointError, match="plain.pt: --carry-paste pastes along the carry path"):
+        export_weights(plain, tmp_path / "never.pt", carry_paste=2.5)
+    assert not (tmp_path / "never.pt").exists()
+
+
 def test_checkpoints_of_removed_experiments_load_only_with_them_off(tmp_path):
     from vpgo.checkpoint import save_checkpoint
 

@@ -109,8 +109,17 @@ def load_fine_tuned(path: str | Path, model: VPGO, weights: dict) -> None:
         raise CheckpointError(f"{path}: weights do not fit the model (missing {missing}, unexpected {unexpected})")
 
 
-def export_weights(source: str | Path, destination: str | Path) -> Path:
-    """A weights-only copy of a training checkpoint (no optimiser state): what ships as the default."""
+def export_weights(source: str | Path, destination: str | Path, carry_paste: float | None = None) -> Path:
+    """A weights-only copy of a training checkpoint (no optimiser state): what ships as the default.
+    ``carry_paste`` (pixels) sets that field of a carry model's config: it has no weights, so
+    it may be switched on after training (``train_config`` keeps what the training ran)."""
     payload = load_checkpoint(source)
     keep = ("model", "model_config", "step", "train_config", "data")
-    return save_checkpoint(destination, {k: payload[k] for k in keep if k in payload})
+    exported = {k: payload[k] for k in keep if k in payload}
+    if carry_paste is not None:
+        if carry_paste < 0:
+            raise ValueError(f"--carry-paste must be >= 0 pixels, got {carry_paste}")
+        if not model_config(payload["model_config"], source).camera:
+            raise CheckpointError(f"{source}: --carry-paste pastes along the carry path; this model has none")
+        exported["model_config"] = {**payload["model_config"], "carry_paste": float(carry_paste)}
+    return save_checkpoint(destination, exported)
