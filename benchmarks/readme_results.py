@@ -94,7 +94,8 @@ def experiments() -> list[str]:
 
 
 # The closed-loop runs the headline reports: (folder, its seeds, the model it ran). Stage 4 was
-# shipped before stage 5; the older runs' summaries name only the weights' path, which both shared.
+# shipped before stage 5, stage 5 before its weights with the paste; the older runs' summaries
+# name only the weights' path, which they shared.
 PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them", "stage 4"),
                  ("visual_mpc/heldout_2000", "2000-2039, the stop's ratio chosen on them (run at ratio 1)", "stage 4"),
                  ("visual_mpc/heldout_3000", "3000-3039, run without the stop, seen before its ratio was chosen",
@@ -110,10 +111,12 @@ PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them", "stage
                  ("visual_mpc/heldout_10000", "10000-10039, never used to choose, target proposals 2 px wide",
                   "stage 4"),
                  ("visual_mpc/heldout_12000/stage4_model", "12000-12039, stage 5 was chosen to ship on them", "stage 4"),
-                 ("visual_mpc/heldout_12000", "12000-12039, the same tasks", "stage 5 (shipped)"),
+                 ("visual_mpc/heldout_12000", "12000-12039, the same tasks", "stage 5"),
                  ("visual_mpc/heldout_13000/stage4_model", "13000-13039, never used to choose", "stage 4"),
-                 ("visual_mpc/heldout_13000", "13000-13039, the same tasks", "stage 5 (shipped)"),
-                 ("visual_mpc/heldout_14000", "14000-14039, never used to choose", "stage 5 (shipped)"))
+                 ("visual_mpc/heldout_13000", "13000-13039, the same tasks", "stage 5"),
+                 ("visual_mpc/heldout_14000", "14000-14039, never used to choose", "stage 5"),
+                 ("visual_mpc/heldout_15000/stage5_model", "15000-15039, never used to choose", "stage 5"),
+                 ("visual_mpc/heldout_15000", "15000-15039, the same tasks", "stage 5 + paste (shipped)"))
 # The largest draw of the 5000-episode collection's test split (48-window draws differ by up to 0.8 dB).
 HEADLINE_EVALUATION = "evaluation/test_split_5000/sequences_128"
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}

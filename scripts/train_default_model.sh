@@ -55,7 +55,7 @@ mkdir -p "$OUT/grasp1555" && ln -sf ../grasp/episode_00{0000..1554}.hdf5 "$OUT/g
 # Then, with no training, the pixel paste (a field without weights): within 2.5 px of the carry
 # point, whose source is the middle of what the fingers close on, the last context frame's own
 # pixels moved along the carry path take the decoder's place while the object is held
-# (docs/results/evaluation/paste_candidate/).
+# (docs/results/evaluation/carry_paste/).
 "$BIN/python" -m vpgo.export "$OUT/stage5/final.pt" vpgo/weights/vpgo_small_grasp.pt --carry-paste 2.5
 mkdir -p examples/sequences
 for name in episode_000043 episode_000048 episode_000068 episode_000071; do  # test split: never trained on
