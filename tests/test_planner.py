@@ -80,7 +80,7 @@ class BlobModel:
 
     cfg = VPGOConfig(**{**asdict(CONFIGS["tiny"]), "image_size": (24, 32)})
 
-    def predict(self, context, actions, samples=1, states=None, temperature=1.0):
+    def predict(self, context, actions, samples=1, states=None, temperature=1.0, centring=None):
         position = torch.cumsum(actions[:, context.shape[1] - 1:, :2] * 100, dim=1)  # (B, T, 2) px
         b, t = position.shape[:2]
         ys, xs = torch.meshgrid(torch.arange(24.0), torch.arange(32.0), indexing="ij")

@@ -65,10 +65,11 @@ def test_example_goal_is_reachable_and_recorded_with_the_arm_back_and_the_heap_a
 
 def test_shipped_model_predicts_the_example_goal_better_than_no_change():
     """The scripted action's predicted last frame is closer to the goal image than the start frame
-    (measured with stage 5: 23.9 dB against 23.2, stage 4 24.3; average of 4 samples)."""
+    (measured with the shipped paste model: 23.8 dB against 23.2; stage 5 23.9, stage 4 24.3; average of
+    4 samples; without the centring the planner gives it, 23.65)."""
     from collect.hierarchy import elementary_movements
     from planner.predictor import Imagination
-    from planner.semantic import movement_batch
+    from planner.semantic import grasp_centrings, movement_batch
     from vpgo.device import resolve_precision
     from vpgo.model import CONTEXT_FRAMES
 
@@ -76,13 +77,15 @@ def test_shipped_model_predicts_the_example_goal_better_than_no_change():
     goal_image = torch.from_numpy(iio.imread(EXAMPLES / "goal.png")).permute(2, 0, 1).float()[None] / 255
     env = PandaHeapEnv()
     frames, actions = start_episode(env, goal["seed"])
-    movements = elementary_movements(env, SemanticAction.from_json(goal["action"]))
-    tcp = env.ee_state()
+    action = SemanticAction.from_json(goal["action"])
+    movements = elementary_movements(env, action)
+    tcp, centring = env.ee_state(), grasp_centrings(env, [action])
     env.close()
     torch.manual_seed(0)
     imagination = Imagination(model_from_checkpoint(DEFAULT_CHECKPOINT).eval(), CONTEXT_FRAMES, 4, 1.0,
                               resolve_precision("fp32", "cpu"), torch.device("cpu"))
-    final = imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch([movements]), tcp)[0, :, -1]
+    final = imagination.rollouts(np.stack(frames), np.stack(actions), movement_batch([movements]), tcp,
+                                 centring)[0, :, -1]
     start = torch.from_numpy(frames[-1]).permute(2, 0, 1).float()[None] / 255
     predicted, unchanged = psnr(final, goal_image.expand_as(final)).mean().item(), psnr(start, goal_image).item()
     assert predicted > unchanged + 0.5, (predicted, unchanged)
