@@ -68,11 +68,12 @@ def movement_batch(movements: list[list[Movement]]) -> np.ndarray:
     return batch
 
 
-def grasp_centrings(env: PandaHeapEnv, actions: list[SemanticAction]) -> np.ndarray:
+def grasp_centrings(env: PandaHeapEnv, actions: list[SemanticAction], scene: np.ndarray | None = None) -> np.ndarray:
     """(N, 2; m, world xy) how far the middle of what each action's fingers close on lies from its
     grasp point (``collect.grasp_sampler.centring_offset``), read from the whole depth frame at the
-    image size, as the training episodes recorded it."""
-    points = env.point_cloud(env.render(depth=True))
+    image size, as the training episodes recorded it: ``scene``, that frame's point cloud (N, 3;
+    m, world), rendered when None."""
+    points = env.point_cloud(env.render(depth=True)) if scene is None else scene
     return np.array([centring_offset(points, a.grasp_point, a.yaw, env.config.scene.floor_z)
                      for a in actions]).reshape(-1, 2)
 
@@ -179,13 +180,14 @@ class SemanticPlanner:
         # The proposals' centre (grasp and target xy), which the goal image's prior keeps candidates near.
         anchor = thetas[0, :4].copy() if cfg.prior_weight and proposals is not None else None
         best, best_objective, rollouts, history, scale = None, np.inf, 0, [], None
+        scene = env.point_cloud(env.render(depth=True))  # the scene stands still while planning
         for iteration in range(cfg.iterations):
             if iteration:
                 thetas = mean + std * rng.standard_normal(thetas.shape)
             actions = [self.candidate(env, points, theta) for theta in thetas]
             movements = [elementary_movements(env, a) for a in actions]
             predicted = self.imagination.rollouts(np.stack(frames), np.stack(past_actions), movement_batch(movements),
-                                                  env.ee_state(), grasp_centrings(env, actions))
+                                                  env.ee_state(), grasp_centrings(env, actions, scene))
             costs = objective = self.cost(predicted).numpy()
             if anchor is not None:
                 scale = float(np.median(costs)) if scale is None else scale
