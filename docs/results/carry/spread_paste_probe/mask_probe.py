@@ -5,8 +5,9 @@ Run from a checkout of commit 5a761f5 (the Gaussian paste it patches), the shipp
 Variants: ``shipped``; ``seg[:blur]`` the carried object's segmentation at the last context
 frame; ``segsoft:s`` it and its pixels spread over s px; ``gauss:r`` a Gaussian window of r px;
 ``disc:R:s``, ``colour:R:tau:s``, ``disccolour:R:tau:s`` masks from the frame alone; suffixes
-``@truth`` (moved by the object's true displacement), ``!g1`` (held gate 1), ``!held`` (only
-where the object was lifted). Prints PSNR at the last frame (arrived, left, object) and over
+``@truth`` (moved by the object's true displacement), ``@noisyS`` (the true displacement missed
+by a random offset of S px sd per window, seed NOISE_SEED), ``!g1`` (held gate 1), ``!held`` (the
+paste only where the object was lifted), ``!gate`` (the held gate 0 where it was not). Prints PSNR at the last frame (arrived, left, object) and over
 all frames (whole), rollouts from the prior's mean."""
 import sys, json
 import numpy as np, torch, torch.nn.functional as F
@@ -35,6 +36,7 @@ def blur(m, s):
     return F.conv2d(m, g.view(1, 1, k, 1), padding=(k // 2, 0)).view(b, c, *m.shape[2:])
 
 MASK = {}
+GEN = torch.Generator().manual_seed(int(__import__('os').environ.get('NOISE_SEED', '0')))
 def sample(image, xy):
     h, w = image.shape[-2:]
     grid = torch.stack([xy[:, 0] / w * 2 - 1, xy[:, 1] / h * 2 - 1], -1)[:, None, None]
@@ -49,6 +51,9 @@ def pasted(self, frame, h, last_frame, path, index):
         return orig(self, frame, h, last_frame, path, index)
     disp = path["displacement"][:, index]
     src = MASK["src"]
+    if "@noisy" in v:  # the true displacement, missed by a fixed random offset per window
+        v, _, sd = v.partition("@noisy")
+        disp = MASK["true_shift"][:, index] + float(sd) * MASK["noise"]
     if v.endswith("@truth"):
         disp = MASK["true_shift"][:, index]
         v = v[:-6]
@@ -99,6 +104,14 @@ def pasted_outer(self, frame, h, last_frame, path, index):
         return frame + lifted * (out - frame)
     return pasted(self, frame, h, last_frame, path, index)
 VPGO._pasted = pasted_outer
+import vpgo.model as vm
+_gate = vm.Decoder.held_gate
+def held_gate(self, h):
+    g = _gate(self, h)
+    if MASK.get("oracle_gate"):
+        g = g * MASK["lifted"].repeat_interleave(len(g) // len(MASK["lifted"]))[:, None, None, None].to(g)
+    return g
+vm.Decoder.held_gate = held_gate
 
 scores = {v: {"arrived": [], "left": [], "object": [], "whole": []} for v in variants}
 with torch.no_grad():
@@ -117,15 +130,19 @@ with torch.no_grad():
             srcs.append(torch.from_numpy(seg["segmentation"][ctx - 1] == carried + 1).float()[None])
         MASK["src"] = torch.stack(srcs)
         MASK["true_shift"] = torch.stack(shifts)
+        MASK["noise"] = torch.randn(len(idx), 2, generator=GEN)
         MASK["lifted"] = torch.tensor(lifts)
         b = {key: torch.stack([it[key] for it in items]) for key in items[0]}
         truth = b["images"][:, -1]
         arrived = b["arrived_mask"][:, -1]; left = b["object_mask"][:, -1] & ~arrived
         for v in variants:
+            MASK["oracle_gate"] = v.endswith("!gate")
+            v = v.removesuffix("!gate")
             MASK["variant"] = v
             torch.manual_seed(0)
             out = model.predict(b["images"][:, :ctx], b["actions"], 1, b["states"][:, :ctx], temperature=0.0,
                                 centring=b["centring"])[:, 0]
+            v = v + ("!gate" if MASK["oracle_gate"] else "")
             scores[v].setdefault("lifted", []).extend(MASK["lifted"].tolist())
             scores[v]["arrived"] += masked_psnr(out[:, -1], truth, arrived).tolist()
             scores[v]["left"] += masked_psnr(out[:, -1], truth, left).tolist()
