@@ -7,7 +7,8 @@ frame; ``segsoft:s`` it and its pixels spread over s px; ``gauss:r`` a Gaussian 
 ``disc:R:s``, ``colour:R:tau:s``, ``disccolour:R:tau:s`` masks from the frame alone; suffixes
 ``@truth`` (moved by the object's true displacement), ``@noisyS`` (the true displacement missed
 by a random offset of S px sd per window, seed NOISE_SEED), ``!g1`` (held gate 1), ``!held`` (the
-paste only where the object was lifted), ``!gate`` (the held gate 0 where it was not). Prints PSNR at the last frame (arrived, left, object) and over
+paste only where the object was lifted), ``!gate`` (the held gate 0 where it was not); prefix
+``after:`` (the shipped window until the fingers open, the variant after). Prints PSNR at the last frame (arrived, left, object) and over
 all frames (whole), rollouts from the prior's mean."""
 import sys, json
 import numpy as np, torch, torch.nn.functional as F
@@ -96,6 +97,14 @@ def pasted(self, frame, h, last_frame, path, index):
     return frame + near * (shift(last_frame, disp) - frame)
 def pasted_outer(self, frame, h, last_frame, path, index):
     v = MASK["variant"]
+    if v.startswith("after:"):  # the shipped window until the fingers open, the variant after
+        MASK["variant"] = v[6:]
+        out = pasted(self, frame, h, last_frame, path, index)
+        MASK["variant"] = "shipped"
+        held = pasted(self, frame, h, last_frame, path, index)
+        MASK["variant"] = v
+        r = MASK["released"][:, index, None, None, None].to(frame)
+        return held + r * (out - held)
     if v.endswith("!held"):
         MASK["variant"] = v.removesuffix("!held")
         out = pasted(self, frame, h, last_frame, path, index)
@@ -130,6 +139,8 @@ with torch.no_grad():
             srcs.append(torch.from_numpy(seg["segmentation"][ctx - 1] == carried + 1).float()[None])
         MASK["src"] = torch.stack(srcs)
         MASK["true_shift"] = torch.stack(shifts)
+        grip = torch.stack([ds[i]["actions"][ctx - 1:, -1] for i in idx]) > 0.99
+        MASK["released"] = ((grip.cumsum(1) > 0) & ~grip).cumsum(1) > 0
         MASK["noise"] = torch.randn(len(idx), 2, generator=GEN)
         MASK["lifted"] = torch.tensor(lifts)
         b = {key: torch.stack([it[key] for it in items]) for key in items[0]}
