@@ -7,8 +7,7 @@ frame; ``segsoft:s`` it and its pixels spread over s px; ``gauss:r`` a Gaussian 
 ``disc:R:s``, ``colour:R:tau:s``, ``disccolour:R:tau:s`` masks from the frame alone; suffixes
 ``@truth`` (moved by the object's true displacement), ``@noisyS`` (the true displacement missed
 by a random offset of S px sd per window, seed NOISE_SEED), ``!g1`` (held gate 1), ``!held`` (the
-paste only where the object was lifted), ``!gate`` (the held gate 0 where it was not); prefix
-``after:`` (the shipped window until the fingers open, the variant after). Prints PSNR at the last frame (arrived, left, object) and over
+paste only where the object was lifted), ``!gate`` (the held gate 0 where it was not). Prints PSNR at the last frame (arrived, left, object) and over
 all frames (whole), rollouts from the prior's mean."""
 import sys, json
 import numpy as np, torch, torch.nn.functional as F
@@ -97,6 +96,16 @@ def pasted(self, frame, h, last_frame, path, index):
     return frame + near * (shift(last_frame, disp) - frame)
 def pasted_outer(self, frame, h, last_frame, path, index):
     v = MASK["variant"]
+    if v.startswith("bg"):  # after release, the last context frame (the still scene) under the landing place first
+        head, _, rest = v.partition("|")
+        radius = float(head[2:])
+        r = MASK["released"][:, index, None, None, None].to(frame)
+        near = window(path["position"][:, index], frame.shape[-2:], radius) * r
+        frame = frame + near * (last_frame - frame)
+        MASK["variant"] = rest
+        out = pasted(self, frame, h, last_frame, path, index)
+        MASK["variant"] = v
+        return out
     if v.startswith("after:"):  # the shipped window until the fingers open, the variant after
         MASK["variant"] = v[6:]
         out = pasted(self, frame, h, last_frame, path, index)
