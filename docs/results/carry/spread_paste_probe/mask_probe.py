@@ -179,4 +179,4 @@ for v, sc in scores.items():
 res = {v: {r: float(np.nanmean(x)) for r, x in s.items()} for v, s in scores.items()}
 for v, r in res.items():
     print(f"{v:16s} " + "  ".join(f"{k} {x:5.2f}" for k, x in r.items()))
-json.dump(res, open(f"mask_{split}_{n}.json", "w"), indent=1)
+print(json.dumps(res, indent=1))
