@@ -6,7 +6,10 @@ executes its movements, then plans the next from what still differs while the st
 lasts, some of the image still differs from the goal (``done_fraction``), the observed
 cost keeps falling (``action_patience``) and, after the first action, the model predicts
 the next plan to end clearly nearer the goal than the scene is now (``predicted_gain_ratio``:
-a further regrasp more often undoes a reached goal than improves it). The comparison is
+a further regrasp more often undoes a reached goal than improves it). An action whose fingers
+closed on nothing (their opening at the end of the carry, as a real gripper reports it) has
+changed nothing to protect: the stop waits for an action that held something, and later plans
+grasp away from where the fingers closed empty. The comparison is
 with the observed frame, not with the model's prediction of staying still: a still
 prediction drifts less than a moving one, so that test vetoed the best plan of 3 of 10
 tasks (benchmarks.cost_ranking's). Two baselines use no model:
@@ -37,6 +40,9 @@ from vpgo.model import CONTEXT_FRAMES
 
 PLANNERS = ("cem", "icem", "semantic", "proposals", "random")
 MODEL_FREE = ("proposals", "random")  # baselines that predict nothing
+# Finger opening (m) at the end of the carry at or below which the fingers hold nothing: in 1500
+# collected episodes every failed grasp read at most 0.04 mm, 99 % of the successful ones more.
+EMPTY_GRIP = 1e-4
 
 
 @dataclass(frozen=True)
@@ -201,12 +207,14 @@ class VisualMPC:
             if self.cfg.planner == "proposals":
                 result = planner.central_proposal(self.env, trajectory.frames[-1])
             else:
-                result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng)
+                empty = [a["grasp_point"] for a in trajectory.semantic_actions if not a["held"]]
+                result = planner.plan(self.env, trajectory.frames, trajectory.actions, rng, avoid=np.array(empty))
             if result is None:
                 trajectory.stop_reason = "the heap looks empty"
                 return
             ratio, now = self.cfg.predicted_gain_ratio, trajectory.costs[-1]
-            if self.cfg.planner == "semantic" and trajectory.semantic_actions and result.cost >= ratio * now:
+            last = trajectory.semantic_actions[-1] if trajectory.semantic_actions else None
+            if self.cfg.planner == "semantic" and last and last["held"] and result.cost >= ratio * now:
                 trajectory.stop_reason = (f"the best plan's predicted cost {result.cost:.5f} is not below {ratio:g} x "
                                           f"the current frame's {now:.5f}")
                 return
@@ -234,7 +242,7 @@ class VisualMPC:
         trajectory.plan_seconds.append(result.seconds)
         trajectory.rollouts.append(result.rollouts)
         trajectory.semantic_actions.append({**result.action.to_json(), "predicted_cost": result.cost,
-                                            "observed_cost_before": trajectory.costs[-1],
+                                            "observed_cost_before": trajectory.costs[-1], "held": True,
                                             "costs_per_iteration": result.costs_per_iteration})
         predicted = [] if result.predicted is None else [_uint8(p) for p in result.predicted]
         first = len(trajectory.actions)
@@ -242,6 +250,8 @@ class VisualMPC:
         def act(movement: Movement) -> None:
             k = len(trajectory.actions) - first
             self._act(trajectory, movement.action, predicted[k] if k < len(predicted) else None)
+            if movement.action[4] > 0:  # closed: the last such step says whether the fingers hold anything
+                trajectory.semantic_actions[-1]["held"] = bool(self.env.ee_state()[4] > EMPTY_GRIP)
 
         perform(self.env, result.movements, act)
         if result.predicted is not None:

@@ -45,6 +45,9 @@ class SemanticPlannerConfig:
     # loop after the first action on 9 and 15 (docs/results/visual_mpc/goal_prior/); the
     # stage-4 model's on 15 either way (docs/results/cost_ranking/stage4_model/).
     prior_weight: float = 1.0
+    # Heap points this near (m, horizontally) to a grasp whose fingers closed on nothing are not
+    # grasped again: the scene it left is the one it was planned from, so the model would rank it first again.
+    empty_grasp_radius: float = 0.02
 
 
 @dataclass
@@ -168,11 +171,15 @@ class SemanticPlanner:
                         SEMANTIC_ACTIONS[self.cfg.kind], yaw_offset=float(theta[4]))
 
     def plan(self, env: PandaHeapEnv, frames: list[np.ndarray], past_actions: list[np.ndarray],
-             rng: np.random.Generator) -> SemanticPlan | None:
-        """The best semantic action from the current scene, or None when the heap looks empty."""
+             rng: np.random.Generator, avoid: np.ndarray | None = None) -> SemanticPlan | None:
+        """The best semantic action from the current scene, or None when the heap looks empty;
+        ``avoid`` (K, 2 or 3; m, world) grasp points that closed on nothing, kept away from."""
         started = time.perf_counter()
         cfg = self.cfg
         points = heap_points(env, self.sampler)
+        if avoid is not None and len(avoid):
+            near = np.linalg.norm(points[:, None, :2] - np.asarray(avoid)[None, :, :2], axis=-1).min(1)
+            points = points[near > cfg.empty_grasp_radius]
         if len(points) == 0:
             return None
         proposals = self.read_goal(env, points, frames[-1])

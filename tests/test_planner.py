@@ -195,10 +195,10 @@ def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_che
     goal = torch.from_numpy(goal_image).permute(2, 0, 1).float() / 255
     imagination = imagine(model_from_checkpoint(tiny_checkpoint))
 
-    def plan(prior_weight: float) -> SemanticPlan:
+    def plan(prior_weight: float, avoid: np.ndarray | None = None) -> SemanticPlan:
         cfg = SemanticPlannerConfig(iterations=2, candidates=6, elites=2, prior_weight=prior_weight)
         planner = SemanticPlanner(imagination, lambda f: goal_cost(f, goal), cfg, goal_image=goal_image)
-        return planner.plan(env, frames, actions, np.random.default_rng(0))
+        return planner.plan(env, frames, actions, np.random.default_rng(0), avoid)
 
     central = SemanticPlanner(imagination, lambda f: goal_cost(f, goal), goal_image=goal_image).central_proposal(
         env, frames[-1]).action
@@ -207,6 +207,9 @@ def test_a_heavy_goal_image_prior_keeps_the_central_proposal(goal_task, tiny_che
         same = np.allclose(chosen.grasp_point, central.grasp_point) and \
             np.allclose(chosen.target_point, central.target_point)
         assert same == keeps, prior_weight
+    # Where the fingers closed on nothing is not grasped again, however heavy the prior toward it.
+    elsewhere = plan(1e6, avoid=np.array([central.grasp_point])).action.grasp_point
+    assert np.linalg.norm(elsewhere[:2] - central.grasp_point[:2]) > SemanticPlannerConfig().empty_grasp_radius
     env.close()
 
 
@@ -231,6 +234,36 @@ def test_the_predicted_gain_stop_ends_a_run_at_a_plan_predicted_no_better(goal_t
         VisualMPC(env, None, goal, replace(cfg, final_weight=0.5))
     with pytest.raises(ValueError, match="above 0"):
         VisualMPC(env, None, goal, replace(cfg, predicted_gain_ratio=0.0))
+    env.close()
+
+
+@pytest.mark.slow
+def test_after_an_empty_grasp_the_predicted_gain_stop_waits_and_the_grasp_moves(goal_task, tiny_checkpoint,
+                                                                                  monkeypatch):
+    from collect.hierarchy import elementary_movements
+    from vpgo.checkpoint import model_from_checkpoint
+
+    path, goal = goal_task
+    scripted = SemanticAction.from_json(goal["action"])
+    above = np.array([0.0, 0.0, 0.12])  # closes on air over the object
+    missed = replace(scripted, grasp_point=scripted.grasp_point + above, target_point=scripted.target_point + above)
+    plans, avoided = iter([missed, scripted]), []
+
+    def next_plan(planner, env, frames, actions, rng, avoid=None):
+        avoided.append(avoid)
+        action = next(plans, None)
+        # Predicted cost 1: no better than any frame, so a stop that counted the empty grasp would end the run.
+        return None if action is None else SemanticPlan(action, elementary_movements(env, action), None, 1.0, 0, 0.0, [])
+
+    monkeypatch.setattr(SemanticPlanner, "plan", next_plan)
+    env = PandaHeapEnv()
+    trajectory = VisualMPC(env, model_from_checkpoint(tiny_checkpoint), read_goal_image(path, env.config.image_size),
+                           MPCConfig(planner="semantic")).run(goal["seed"])
+    assert len(trajectory.semantic_actions) == 2, trajectory.stop_reason
+    first, second = trajectory.semantic_actions
+    assert not first["held"] and second["held"]
+    assert len(avoided[0]) == 0 and np.allclose(avoided[1], [missed.grasp_point])
+    assert judge(env, goal)["success"]
     env.close()
 
 
