@@ -80,7 +80,7 @@ def run_task(env, model, planner: str, goal_path: Path, goal: dict, cfg: MPCConf
         trajectory = VisualMPC(env, model, image, cfg, observe=lambda: judge(env, goal)).run(goal["seed"])
         plan_seconds, rollouts, steps = trajectory.plan_seconds, trajectory.rollouts, len(trajectory.actions) - 1
         after_actions = [{"differing_pixels": a["differing_pixels_after"],
-                          **{k: a[k] for k in ("predicted_cost", "observed_cost_before", "observed_cost_after")},
+                          **{k: a[k] for k in ("predicted_cost", "observed_cost_before", "observed_cost_after", "held")},
                           **{k: a[k] for k in ("predicted_final_error",) if k in a},
                           **{k: a["observed"][k] for k in ("success", "moved_object_error", "max_other_error")}}
                          for a in trajectory.semantic_actions if "observed" in a]
