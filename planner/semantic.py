@@ -46,7 +46,8 @@ class SemanticPlannerConfig:
     # stage-4 model's on 15 either way (docs/results/cost_ranking/stage4_model/).
     prior_weight: float = 1.0
     # Heap points this near (m, horizontally) to a grasp whose fingers closed on nothing are not
-    # grasped again: the scene it left is the one it was planned from, so the model would rank it first again.
+    # grasped again: the scene it left is nearly the one it was planned from, so the model would
+    # rank it first again.
     empty_grasp_radius: float = 0.02
 
 
