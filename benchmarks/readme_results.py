@@ -120,10 +120,12 @@ PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them", "stage
                  ("visual_mpc/heldout_16000", "16000-16039, never used to choose", "stage 5 + paste (shipped)"),
                  ("visual_mpc/heldout_18000", "18000-18039, never used to choose", "stage 5 + paste (shipped)"),
                  ("visual_mpc/heldout_19000", "19000-19039, never used to choose", "stage 5 + paste (shipped)"),
+                 ("visual_mpc/heldout_20000", "20000-20039, never used to choose", "stage 5 + paste (shipped)"),
                  ("visual_mpc/empty_grasp/tune_17000", "17000-17039, the empty-grasp rule chosen on them",
                   "shipped, empty-grasp rule"),
                  ("visual_mpc/empty_grasp/report_18000", "18000-18039, the same tasks", "shipped, empty-grasp rule"),
-                 ("visual_mpc/empty_grasp/report_19000", "19000-19039, the same tasks", "shipped, empty-grasp rule"))
+                 ("visual_mpc/empty_grasp/report_19000", "19000-19039, the same tasks", "shipped, empty-grasp rule"),
+                 ("visual_mpc/empty_grasp/report_20000", "20000-20039, the same tasks", "shipped, empty-grasp rule"))
 # The largest draw of the 5000-episode collection's test split (48-window draws differ by up to 0.8 dB).
 HEADLINE_EVALUATION = "evaluation/test_split_5000/sequences_128"
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
