@@ -1,7 +1,9 @@
 """Two semantic runs of the same tasks, task by task: where an action's fingers closed on
 nothing and what changed.
-    python docs/results/visual_mpc/empty_grasp/compare.py NEW/results.jsonl OLD/results.jsonl [PROPOSALS/results.jsonl]"""
+    PYTHONPATH=. python docs/results/visual_mpc/empty_grasp/compare.py NEW/results.jsonl OLD/results.jsonl [PROPOSALS/results.jsonl]"""
 import json, sys
+
+from benchmarks.planner_pairs import stop_kind
 
 
 def load(path, planner="semantic"):
@@ -20,7 +22,7 @@ for seed in sorted(new):
     if n["success"] != o["success"] or False in held:
         errors = [round(a["moved_object_error"] * 100, 1) for a in n["after_actions"]]
         print(f"| {seed} | {o['success']} ({len(o['after_actions'])}) | {n['success']} ({len(n['after_actions'])}) | "
-              f"{held} | {errors} | {proposals[seed]['success'] if proposals else '-'} | {n['stop_reason'][:45]} |")
+              f"{held} | {errors} | {proposals[seed]['success'] if proposals else '-'} | {stop_kind(n['stop_reason'])} |")
 print(f"\nwith the rule {sum(r['success'] for r in new.values())}/{len(new)}, before "
       f"{sum(old[s]['success'] for s in new)}/{len(new)}"
       + (f", goal image alone {sum(proposals[s]['success'] for s in new)}/{len(new)}" if proposals else "")
