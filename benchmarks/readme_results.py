@@ -127,7 +127,8 @@ PLANNING_RUNS = (("visual_mpc", "1000-1019, the settings chosen on them", "stage
                  ("visual_mpc/empty_grasp/report_19000", "19000-19039, the same tasks", "shipped, empty-grasp rule"),
                  ("visual_mpc/empty_grasp/report_20000", "20000-20039, the same tasks", "shipped, empty-grasp rule"),
                  ("visual_mpc/heldout_21000", "21000-21039, never used to choose", "shipped, empty-grasp rule"),
-                 ("visual_mpc/heldout_22000", "22000-22039, never used to choose", "shipped, empty-grasp rule"))
+                 ("visual_mpc/heldout_22000", "22000-22039, never used to choose", "shipped, empty-grasp rule"),
+                 ("visual_mpc/heldout_23000", "23000-23039, never used to choose", "shipped, empty-grasp rule"))
 # The largest draw of the 5000-episode collection's test split (48-window draws differ by up to 0.8 dB).
 HEADLINE_EVALUATION = "evaluation/test_split_5000/sequences_128"
 HEADLINE_PLANNERS = {"semantic": "with the model", "proposals": "goal image alone, no model", "oracle": "oracle"}
