@@ -18,13 +18,22 @@ import json
 from pathlib import Path
 
 
+def stop_index(actions: list[dict], ratio: float) -> int | None:
+    """The first action k >= 1 (0-based) that the stop at ``ratio`` would have vetoed, or None.
+    An action whose fingers held nothing (``held`` False; runs before the empty-grasp rule
+    lack the key) does not count for the stop, as in ``planner.mpc``."""
+    for k in range(1, len(actions)):
+        held, plan = actions[k - 1].get("held", True), actions[k]
+        if held and plan["predicted_cost"] >= ratio * plan["observed_cost_before"]:
+            return k
+    return None
+
+
 def stopped_outcome(row: dict, ratio: float) -> tuple[bool, int]:
     """(success, actions taken) of ``row``'s run had it stopped at ``ratio``."""
     actions = row["after_actions"]
-    for k in range(1, len(actions)):
-        if actions[k]["predicted_cost"] >= ratio * actions[k]["observed_cost_before"]:
-            return actions[k - 1]["success"], k
-    return row["success"], len(actions)
+    k = stop_index(actions, ratio)
+    return (row["success"], len(actions)) if k is None else (actions[k - 1]["success"], k)
 
 
 def main() -> None:

@@ -4,8 +4,12 @@ cost recorded): at the first action k >= 2 whose plan the 0.8 stop would have ve
 an action that held something, the action before it either reached the goal (the stop
 protects it) or missed. Each signal's AUC is the chance that a reached goal scores higher
 than a miss (0.5: no separation).
-    python docs/results/visual_mpc/stop_rule/separation.py RUN/results.jsonl [RUN2/results.jsonl ...]"""
+    PYTHONPATH=. python docs/results/visual_mpc/stop_rule/separation.py RUN/results.jsonl [RUN2/results.jsonl ...]"""
 import json, sys
+
+from scipy.stats import mannwhitneyu
+
+from benchmarks.stop_rule import stop_index
 
 RATIO = 0.8
 SIGNALS = {
@@ -22,16 +26,15 @@ def stop_events(paths):
     for path in paths:
         for row in map(json.loads, open(path)):
             actions = row["after_actions"] if row["planner"] == "semantic" else []
-            for before, at in zip(actions, actions[1:]):
-                if before.get("held", True) and at["predicted_cost"] >= RATIO * at["observed_cost_before"]:
-                    yield before, at, row["success"]
-                    break
+            k = stop_index(actions, RATIO)
+            if k is not None:
+                yield actions[k - 1], actions[k], row["success"]
 
 
 def auc(values, labels):
     pos = [v for v, y in zip(values, labels) if y]
     neg = [v for v, y in zip(values, labels) if not y]
-    return sum((p > n) + 0.5 * (p == n) for p in pos for n in neg) / (len(pos) * len(neg))
+    return mannwhitneyu(pos, neg).statistic / (len(pos) * len(neg))
 
 
 events = list(stop_events(sys.argv[1:]))
@@ -42,7 +45,8 @@ print(f"{len(events)} stop events: {sum(reached)} at a reached goal (continuing 
       f"{len(events) - sum(reached)} at a miss (continuing rescued {rescued})\n")
 print("| signal | events | AUC, reached goal above miss |\n|---|---|---|")
 for name, signal in SIGNALS.items():
-    known = [(signal(before, at), before["success"]) for before, at, _ in events if signal(before, at) is not None]
+    scored = [(signal(before, at), before["success"]) for before, at, _ in events]
+    known = [(value, reached) for value, reached in scored if value is not None]
     print(f"| {name} | {len(known)} | {auc(*zip(*known)):.2f} |")
 misses = [(before["moved_object_error"], final) for before, _, final in events if not before["success"]]
 print()
