@@ -5,7 +5,7 @@
 RUN is ``benchmarks.visual_mpc``: every semantic action is judged on simulator truth and
 kept with its plan's predicted cost and the observed cost of the frame it was planned
 from. The stop with ratio r ends a run before action k >= 2 when predicted >= r x observed
-(``MPCConfig.predicted_gain_ratio``). A plan does not depend on whether the stop was
+(``MPCConfig.predicted_gain_ratio``) and action k - 1 held something. A plan does not depend on whether the stop was
 tested, so the run's first k - 1 actions are what the stopped run would have done: each
 ratio's success is read off without rerunning. A run made at ratio r0 stopped where r0 did,
 so it answers exactly for ratios up to r0 only; ``--predicted-gain-ratio inf`` answers for all.
